@@ -1,0 +1,102 @@
+"""The one call shape every swarm controller shares, and parameter validation helpers.
+
+A controller is stateful only where the paper's scheme is (the negotiated virtual centre):
+
+    controller.reset(state, informed=mask, reference=ref)   # once per episode
+    u = controller(state, dt)                                # (n, d) accelerations, paper units
+
+so the point-mass backend, the MuJoCo backend and the RL envs drive every law the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SwarmState:
+    """Kinematic state of the swarm as a controller sees it (paper units).
+
+    Attributes:
+        positions: ``(n, d)`` positions in metres (d = 2 for the planar law).
+        velocities: ``(n, d)`` velocities in m/s.
+        time: simulation time in seconds.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    time: float = 0.0
+
+
+@dataclass(frozen=True)
+class ReferenceSample:
+    """A reference (virtual-centre target) at one instant: ``(d,)`` position, velocity, acceleration."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+
+
+class Reference(Protocol):
+    """A time-varying reference ``t ↦ (p_t, v_t, a_t)`` for the tracking protocol (eq. 8a)."""
+
+    def __call__(self, t: float) -> ReferenceSample: ...
+
+
+@runtime_checkable
+class SwarmController(Protocol):
+    """Swarm law: state in, accelerations ``(n, d)`` out (m/s², paper units)."""
+
+    name: str
+
+    def reset(
+        self, state: SwarmState, *, informed: np.ndarray | None = None, reference: Reference | None = None
+    ) -> None:
+        """Start an episode at ``state``; ``informed`` is an ``(n,)`` bool mask of robots that know
+        ``reference`` (ignored by laws without a reference)."""
+        ...
+
+    def __call__(self, state: SwarmState, dt: float) -> np.ndarray:
+        """Accelerations ``(n, d)`` for the control step of length ``dt`` seconds starting at ``state``."""
+        ...
+
+
+def check_range(owner: str, name: str, value: float, low: float | None = None, high: float | None = None,
+                *, low_open: bool = False, high_open: bool = False) -> None:
+    """Raise ``ValueError`` naming ``owner.name``, its value and the allowed range if out of range."""
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
+    if ok and low is not None:
+        ok = value > low if low_open else value >= low
+    if ok and high is not None:
+        ok = value < high if high_open else value <= high
+    if not ok:
+        lo = "-inf" if low is None else f"{low}"
+        hi = "inf" if high is None else f"{high}"
+        interval = f"{'(' if low_open or low is None else '['}{lo}, {hi}{')' if high_open or high is None else ']'}"
+        raise ValueError(f"{owner}.{name} = {value!r} is invalid: it must be a finite number in {interval}")
+
+
+def check_choice(owner: str, name: str, value: object, choices: tuple) -> None:
+    """Raise ``ValueError`` naming ``owner.name`` if ``value`` is not one of ``choices``."""
+    if value not in choices:
+        raise ValueError(f"{owner}.{name} = {value!r} is invalid: choose one of {', '.join(map(repr, choices))}")
+
+
+def describe(params: object) -> dict:
+    """Plain-dict view of a parameter dataclass (for logs and result files)."""
+    return {f.name: getattr(params, f.name) for f in fields(params)}
+
+
+def as_state(positions: np.ndarray, velocities: np.ndarray, time: float = 0.0) -> SwarmState:
+    """Validate shapes and build a :class:`SwarmState` (float64 copies)."""
+    p = np.array(positions, dtype=float)
+    v = np.array(velocities, dtype=float)
+    if p.ndim != 2 or p.shape != v.shape or p.shape[1] not in (2, 3):
+        raise ValueError(
+            f"positions and velocities must both be (n, d) arrays with d = 2 or 3; got {p.shape} and {v.shape}"
+        )
+    return SwarmState(p, v, time)

@@ -1,0 +1,158 @@
+"""Neighbour graphs: the metric graph within r_s and the line-of-sight subset (SPEC §1, §3).
+
+Every graph is an edge list of *directed* pairs ``(i, j)``, both directions present, sorted by ``i``
+so that per-robot sums are ``np.bincount`` reductions. Nothing here builds an ``n × n`` matrix: the
+metric pairs come from a ``scipy.spatial.cKDTree``, so a graph costs O(n·k) for k neighbours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class NeighbourGraph:
+    """Directed edge list of a neighbour graph over ``n`` robots.
+
+    Attributes:
+        n: number of robots.
+        i: ``(e,)`` int64, receiving robot of each edge (sorted ascending).
+        j: ``(e,)`` int64, neighbour robot of each edge.
+        offset: ``(e, d)`` float, ``p_j − p_i`` in metres.
+        distance: ``(e,)`` float, ``‖p_j − p_i‖`` in metres.
+    """
+
+    n: int
+    i: np.ndarray
+    j: np.ndarray
+    offset: np.ndarray
+    distance: np.ndarray
+
+    @property
+    def degree(self) -> np.ndarray:
+        """``(n,)`` int64, number of neighbours of each robot (γ_i of eq. 2)."""
+        return np.bincount(self.i, minlength=self.n)
+
+    def subset(self, edges: np.ndarray) -> NeighbourGraph:
+        """The graph restricted to ``edges`` (indices into this graph's edges, kept in ``i`` order)."""
+        edges = np.sort(edges)
+        return NeighbourGraph(self.n, self.i[edges], self.j[edges], self.offset[edges], self.distance[edges])
+
+    def sum_over_edges(self, values: np.ndarray) -> np.ndarray:
+        """Sum per-edge ``values`` into their receiving robot.
+
+        Args:
+            values: ``(e,)`` or ``(e, d)`` array, one row per edge.
+
+        Returns:
+            ``(n,)`` or ``(n, d)`` array: ``out[i] = Σ_{edges (i, j)} values``.
+        """
+        return segment_sum(self.i, values, self.n)
+
+
+def segment_sum(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """``out[k] = Σ_{e: index[e] = k} values[e]`` for ``(e,)`` or ``(e, d)`` values (bincount per column)."""
+    if values.ndim == 1:
+        return np.bincount(index, weights=values, minlength=n)
+    return np.stack([np.bincount(index, weights=values[:, c], minlength=n) for c in range(values.shape[1])], 1)
+
+
+def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
+    """Metric neighbours ``N_i = {j ≠ i : ‖p_i − p_j‖ < radius}`` (eq. 2).
+
+    Args:
+        positions: ``(n, d)`` robot positions in metres.
+        radius: sensing range r_s in metres (strict inequality, as in the paper).
+
+    Returns:
+        The symmetric graph as a directed edge list sorted by receiving robot.
+    """
+    positions = np.asarray(positions, dtype=float)
+    n = positions.shape[0]
+    pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray")
+    if pairs.size:
+        offset = positions[pairs[:, 1]] - positions[pairs[:, 0]]
+        distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
+        keep = distance < radius  # query_pairs is inclusive (≤ r)
+        pairs, offset, distance = pairs[keep], offset[keep], distance[keep]
+    else:
+        offset = np.zeros((0, positions.shape[1]))
+        distance = np.zeros(0)
+    i = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.int64)
+    j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int64)
+    offset = np.concatenate([offset, -offset])
+    distance = np.concatenate([distance, distance])
+    order = np.argsort(i, kind="stable")
+    return NeighbourGraph(n, i[order], j[order], offset[order], distance[order])
+
+
+def sector_index(offset: np.ndarray, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:
+    """Vision sector of each neighbour: k such that ⟨θ_ij − θ_i⟩ ∈ [k·2π/m, (k+1)·2π/m) (SPEC A5).
+
+    Args:
+        offset: ``(e, d)`` relative positions ``p_j − p_i`` (only x and y are used).
+        n_sectors: number of sectors m.
+        heading: orientation θ_i of the receiving robot, radians (scalar or ``(e,)``).
+
+    Returns:
+        ``(e,)`` int64 sector indices in ``[0, m)``.
+    """
+    azimuth = np.mod(np.arctan2(offset[:, 1], offset[:, 0]) - heading, TWO_PI)
+    return np.minimum((azimuth * (n_sectors / TWO_PI)).astype(np.int64), n_sectors - 1)
+
+
+def line_of_sight(
+    graph: NeighbourGraph, n_sectors: int = 6, heading: float | np.ndarray = 0.0
+) -> tuple[NeighbourGraph, np.ndarray]:
+    """Line-of-sight neighbours: the nearest metric neighbour in each of m sectors (eqs. 10–11).
+
+    Args:
+        graph: metric graph (from :func:`metric_graph`).
+        n_sectors: number of vision sectors m.
+        heading: ``()`` or ``(n,)`` robot orientations θ_i in radians (SPEC A12: fixed yaw).
+
+    Returns:
+        ``(los, herding)``: the line-of-sight graph (a subset of ``graph``, at most m edges per robot;
+        not symmetric in general) and the ``(n,)`` bool role flag ς_i, True for a herding (boundary)
+        robot, i.e. one with fewer than m occupied sectors.
+    """
+    heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[graph.i]
+    key = graph.i * n_sectors + sector_index(graph.offset, n_sectors, heading_e)
+    order = np.lexsort((graph.distance, key))
+    sorted_key = key[order]
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = sorted_key[1:] != sorted_key[:-1]
+    los = graph.subset(order[first])
+    herding = np.bincount(los.i, minlength=graph.n) < n_sectors
+    return los, herding
+
+
+def sector_table(los: NeighbourGraph, n_sectors: int = 6, heading: float | np.ndarray = 0.0) -> np.ndarray:
+    """The line-of-sight neighbour of each robot in each sector, as a dense table.
+
+    Args:
+        los: line-of-sight graph from :func:`line_of_sight`.
+        n_sectors: number of sectors m.
+        heading: as in :func:`line_of_sight`.
+
+    Returns:
+        ``(n, m)`` int64 table of neighbour indices, −1 where a sector is empty.
+    """
+    heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[los.i]
+    table = np.full((los.n, n_sectors), -1, dtype=np.int64)
+    table[los.i, sector_index(los.offset, n_sectors, heading_e)] = los.j
+    return table
+
+
+def connected_components(graph: NeighbourGraph) -> tuple[int, np.ndarray]:
+    """Number of connected components and ``(n,)`` component labels of an (undirected) graph."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as _cc
+
+    adjacency = coo_matrix((np.ones(graph.i.size), (graph.i, graph.j)), shape=(graph.n, graph.n))
+    return _cc(adjacency, directed=False)

@@ -1,0 +1,181 @@
+"""Distributed negotiation of the virtual group centre (SPEC §2; paper eqs. 3, 8a, 8b).
+
+Each robot i keeps a private estimate ``(p̂_i, v̂_i)`` of the virtual centre and exchanges it with its
+metric neighbours. The protocol is a second-order consensus, stiff once the swarm compacts, so it is
+integrated with sub-steps of ``h = dt / substeps`` over a graph frozen for the control step (SPEC §2.3
+rule 1, ambiguity A9) with semi-implicit Euler. In tracking mode the implicit neighbour term of (8b)
+uses the neighbours' ``â_j`` from the previous sub-step, as a real message exchange would (A11).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import csr_matrix
+
+from herdsim.controllers.base import Reference, check_range
+from herdsim.controllers.graph import NeighbourGraph
+
+
+@dataclass(frozen=True)
+class NegotiationParams:
+    """Gains and integration settings of the negotiation protocol (paper Table 1)."""
+
+    c1: float = 4.0
+    """Position coupling gain c1 > 0 (Table 1: 4)."""
+    alpha1: float = 6.0
+    """α1 > 0 of the velocity gain c2_i = α1 + c1 / (α1 γ_i) (Table 1: 6)."""
+    substeps: int = 10
+    """Negotiation sub-steps per control step (h = dt / substeps; 10 at dt = 10 ms gives h = 1 ms)."""
+    init_time: float = 0.0
+    """Initialisation phase length in s: negotiate with robots held still before control (0 = off)."""
+    init_tolerance: float = 0.01
+    """The initialisation phase stops early once all p̂_i lie within this many metres of each other."""
+
+    def __post_init__(self) -> None:
+        check_range("NegotiationParams", "c1", self.c1, 0.0, low_open=True)
+        check_range("NegotiationParams", "alpha1", self.alpha1, 0.0, low_open=True)
+        check_range("NegotiationParams", "substeps", self.substeps, 1)
+        if int(self.substeps) != self.substeps:
+            raise ValueError(f"NegotiationParams.substeps = {self.substeps!r} is invalid: it must be an integer >= 1")
+        check_range("NegotiationParams", "init_time", self.init_time, 0.0)
+        check_range("NegotiationParams", "init_tolerance", self.init_tolerance, 0.0, low_open=True)
+
+
+@dataclass
+class VirtualCentre:
+    """Every robot's estimate of the virtual centre: ``(n, d)`` arrays p̂ (m), v̂ (m/s), â = dv̂/dt (m/s²)."""
+
+    p_hat: np.ndarray
+    v_hat: np.ndarray
+    a_hat: np.ndarray
+
+    @classmethod
+    def at_positions(cls, positions: np.ndarray) -> VirtualCentre:
+        """The paper's initial condition: p̂_i(t0) = p_i(t0), v̂_i(t0) = 0 (Theorem 1)."""
+        p = np.array(positions, dtype=float)
+        return cls(p, np.zeros_like(p), np.zeros_like(p))
+
+    def copy(self) -> VirtualCentre:
+        return VirtualCentre(self.p_hat.copy(), self.v_hat.copy(), self.a_hat.copy())
+
+
+def velocity_gain(degree: np.ndarray, params: NegotiationParams) -> np.ndarray:
+    """``(n,)`` c2_i = α1 + c1 / (α1 γ_i); an isolated robot (γ_i = 0) gets α1 (its sum is empty anyway)."""
+    safe = np.maximum(degree, 1)
+    return np.where(degree > 0, params.alpha1 + params.c1 / (params.alpha1 * safe), params.alpha1)
+
+
+def adjacency_matrix(graph: NeighbourGraph) -> csr_matrix:
+    """Sparse ``(n, n)`` 0/1 adjacency a_ij of a graph whose edges are sorted by ``i``."""
+    indptr = np.zeros(graph.n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(graph.i, minlength=graph.n), out=indptr[1:])
+    return csr_matrix((np.ones(graph.i.size), graph.j, indptr), shape=(graph.n, graph.n))
+
+
+def negotiation_acceleration(
+    centre: VirtualCentre,
+    adjacency: csr_matrix,
+    degree: np.ndarray,
+    c2: np.ndarray,
+    params: NegotiationParams,
+    informed: np.ndarray | None = None,
+    reference: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """â_i of eq. 3 (no reference) or eqs. 8a/8b (with a reference), for all robots at once.
+
+    Args:
+        centre: current estimates; ``centre.a_hat`` holds the previous sub-step's â (used by 8b).
+        adjacency: sparse adjacency a_ij of the metric graph.
+        degree: ``(n,)`` γ_i.
+        c2: ``(n,)`` velocity gains c2_i.
+        params: protocol gains.
+        informed: ``(n,)`` bool, robots that know the reference (eq. 8a); the rest use eq. 8b.
+        reference: ``(p_t, v_t, a_t)``, each ``(d,)``, or None for free swarming (eq. 3).
+
+    Returns:
+        ``(n, d)`` â in m/s².
+    """
+    d = centre.p_hat.shape[1]
+    track = reference is not None
+    stacked = np.hstack([centre.p_hat, centre.v_hat, centre.a_hat]) if track else np.hstack(
+        [centre.p_hat, centre.v_hat]
+    )
+    sums = adjacency @ stacked  # Σ_j a_ij [p̂_j, v̂_j, (â_j)]
+    g = degree[:, None].astype(float)
+    coupling = params.c1 * (g * centre.p_hat - sums[:, :d]) + c2[:, None] * (g * centre.v_hat - sums[:, d:2 * d])
+    if not track:
+        return -coupling - centre.v_hat
+    p_t, v_t, a_t = reference
+    informed_term = params.c1 * (centre.p_hat - p_t) + c2[:, None] * (centre.v_hat - v_t) - a_t
+    neighbour_mean = sums[:, 2 * d:] / np.maximum(g, 1.0)
+    return -coupling + np.where(informed[:, None], -informed_term, neighbour_mean)
+
+
+class Negotiator:
+    """Runs the negotiation protocol for one swarm: each robot's onboard communication layer.
+
+    Usage::
+
+        neg = Negotiator(params); neg.reset(positions, informed=mask, reference=ref)
+        neg.step(graph, t, dt)          # once per control step, before the swarm law
+        neg.centre.p_hat, neg.centre.v_hat, neg.centre.a_hat
+    """
+
+    def __init__(self, params: NegotiationParams | None = None) -> None:
+        self.params = params or NegotiationParams()
+        self.centre: VirtualCentre | None = None
+        self.informed: np.ndarray | None = None
+        self.reference: Reference | None = None
+
+    def reset(
+        self, positions: np.ndarray, *, informed: np.ndarray | None = None, reference: Reference | None = None
+    ) -> None:
+        """Initialise p̂ = p, v̂ = â = 0. ``informed`` is required iff ``reference`` is given."""
+        n = np.shape(positions)[0]
+        if reference is not None:
+            informed = np.zeros(n, dtype=bool) if informed is None else np.asarray(informed, dtype=bool)
+            if informed.shape != (n,):
+                raise ValueError(f"informed must be an (n,) = ({n},) bool mask; got shape {informed.shape}")
+            if not informed.any():
+                raise ValueError("a reference was given but no robot is informed: set at least one True in informed")
+        self.centre = VirtualCentre.at_positions(positions)
+        self.informed = informed if reference is not None else None
+        self.reference = reference
+
+    def step(self, graph: NeighbourGraph, t: float, dt: float) -> VirtualCentre:
+        """Advance the estimates from ``t`` to ``t + dt`` with the graph frozen; returns the new centre."""
+        if self.centre is None:
+            raise RuntimeError("Negotiator.step called before reset()")
+        params = self.params
+        adjacency = adjacency_matrix(graph)
+        degree = graph.degree
+        c2 = velocity_gain(degree, params)
+        h = dt / params.substeps
+        c = self.centre
+        for k in range(params.substeps):
+            ref = None
+            if self.reference is not None:
+                s = self.reference(t + k * h)
+                ref = (s.position, s.velocity, s.acceleration)
+            a_hat = negotiation_acceleration(c, adjacency, degree, c2, params, self.informed, ref)
+            v_hat = c.v_hat + h * a_hat
+            c = VirtualCentre(c.p_hat + h * v_hat, v_hat, a_hat)
+        self.centre = c
+        return c
+
+    def initialise(self, graph: NeighbourGraph, t: float, dt: float) -> float:
+        """Initialisation phase (SPEC §2.3 rule 4): negotiate with robots held still.
+
+        Runs control steps of ``dt`` for up to ``params.init_time`` seconds, stopping early once every
+        p̂_i is within ``params.init_tolerance`` of every other. Returns the time spent (s).
+        """
+        elapsed = 0.0
+        while elapsed < self.params.init_time - 1e-12:
+            self.step(graph, t, dt)
+            elapsed += dt
+            spread = np.ptp(self.centre.p_hat, axis=0)
+            if np.linalg.norm(spread) < self.params.init_tolerance:
+                break
+        return elapsed

@@ -1,0 +1,170 @@
+"""The shepherding-inspired swarm law u = f_inter + f_herd + f_align (SPEC §4; paper eqs. 12–16).
+
+Pure functions of the line-of-sight graph and the negotiated centre, plus :class:`ShepherdingController`
+which strings together metric graph → negotiation sub-steps → line-of-sight roles → law, behind the
+shared controller call shape of :mod:`herdsim.controllers.base`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from herdsim.controllers.base import Reference, SwarmState, check_choice, check_range
+from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph
+from herdsim.controllers.negotiation import NegotiationParams, Negotiator, VirtualCentre
+
+REPULSION_CHOICES = ("rho", "as_printed")
+ALIGNMENT_CHOICES = ("one_plus_cos", "as_printed")
+
+
+@dataclass(frozen=True)
+class ShepherdingParams:
+    """Parameters of the shepherding law (paper Table 1 and §5.2; readings of SPEC §11)."""
+
+    r_b: float = 1.5
+    """Body size r_b in m (a radius: 2 r_b is the touching distance, SPEC A7)."""
+    r_s: float = 8.4
+    """Sensing range r_s in m; must exceed 2 r_b."""
+    kappa1: float = 51.0
+    """κ1, attraction gain of eq. 13."""
+    kappa2: float = 151.0
+    """κ2, repulsion gain of eq. 13."""
+    kappa3: float = 0.45
+    """κ3, herding position gain of eq. 14 (pull of boundary robots to the centre)."""
+    kappa4: float = 2.36
+    """κ4, herding velocity gain of eq. 14."""
+    epsilon: float = 0.1
+    """ε of the regularised norm ‖z‖_ε = sqrt(zᵀz + ε) (not given in the paper; SPEC A2)."""
+    n_sectors: int = 6
+    """Number m of vision sectors for line-of-sight neighbours (at least 3)."""
+    heading: float = 0.0
+    """Fixed orientation θ_i of every robot in rad, origin of the sectors (SPEC A12)."""
+    repulsion: str = "rho"
+    """'rho': κ2 ρ/‖·‖²_ε (recommended, SPEC A1); 'as_printed': κ2 ρ²/‖·‖²_ε as eq. 13 prints it."""
+    alignment: str = "one_plus_cos"
+    """'one_plus_cos': ã → 0 at r_s (recommended, A3); 'as_printed': eq. 16's '1 − cos'."""
+    max_acceleration: float | None = None
+    """Optional saturation ‖u_i‖ ≤ this, in m/s² (None: none, as in the paper)."""
+
+    def __post_init__(self) -> None:
+        owner = "ShepherdingParams"
+        check_range(owner, "r_b", self.r_b, 0.0, low_open=True)
+        check_range(owner, "r_s", self.r_s, 2 * self.r_b, low_open=True)
+        for name in ("kappa1", "kappa2", "kappa3", "kappa4"):
+            check_range(owner, name, getattr(self, name), 0.0)
+        check_range(owner, "epsilon", self.epsilon, 0.0)
+        check_range(owner, "n_sectors", self.n_sectors, 3)
+        check_range(owner, "heading", self.heading)
+        check_choice(owner, "repulsion", self.repulsion, REPULSION_CHOICES)
+        check_choice(owner, "alignment", self.alignment, ALIGNMENT_CHOICES)
+        if self.max_acceleration is not None:
+            check_range(owner, "max_acceleration", self.max_acceleration, 0.0, low_open=True)
+
+
+def gaussian_rho(z: np.ndarray, r_b: float, r_s: float) -> np.ndarray:
+    """ρ(z) of eq. 13: a normal pdf with mean r_b and σ = (r_s − r_b)/3, for distances ``z`` (m)."""
+    width = r_s - r_b
+    return 3.0 / (np.sqrt(2.0 * np.pi) * width) * np.exp(-4.5 * ((z - r_b) / width) ** 2)
+
+
+def pair_force(r: np.ndarray, params: ShepherdingParams) -> np.ndarray:
+    """Signed magnitude F(r) of the attraction–repulsion pair force of eq. 13 (m/s²).
+
+    F > 0 pulls robot i towards j, F < 0 pushes it away. With the defaults F = 0 at r ≈ κ2/κ1 = 2.96 m.
+    """
+    rho = gaussian_rho(r, params.r_b, params.r_s)
+    norm_sq = r * r + params.epsilon
+    repulsion = rho * rho if params.repulsion == "as_printed" else rho
+    return params.kappa1 * rho / np.sqrt(norm_sq) - params.kappa2 * repulsion / norm_sq
+
+
+def alignment_weight(r: np.ndarray, params: ShepherdingParams) -> np.ndarray:
+    """ã(r) of eq. 16: 1 up to 2 r_b, a raised-cosine fall-off to 0 at r_s, 0 beyond."""
+    touch = 2.0 * params.r_b
+    phase = np.pi * np.clip((r - touch) / (params.r_s - touch), 0.0, 1.0)
+    sign = -1.0 if params.alignment == "as_printed" else 1.0
+    middle = 0.5 * (1.0 + sign * np.cos(phase))
+    return np.where(r <= touch, 1.0, np.where(r >= params.r_s, 0.0, middle))
+
+
+def saturate(u: np.ndarray, limit: float | None) -> np.ndarray:
+    """Scale rows of ``u`` (n, d) so that ‖u_i‖ ≤ ``limit`` (no-op for None)."""
+    if limit is None:
+        return u
+    norm = np.linalg.norm(u, axis=1, keepdims=True)
+    return u * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
+
+
+def interaction_force(los: NeighbourGraph, params: ShepherdingParams) -> np.ndarray:
+    """f_inter of eq. 13 summed over line-of-sight neighbours: ``(n, d)``."""
+    r = np.maximum(los.distance, 1e-9)
+    return los.sum_over_edges((pair_force(r, params) / r)[:, None] * los.offset)
+
+
+def alignment_force(los: NeighbourGraph, velocities: np.ndarray, params: ShepherdingParams) -> np.ndarray:
+    """f_align of eq. 15: −Σ_{j ∈ Ñ_i} ã(r_ij)(v_i − v_j), ``(n, d)``."""
+    weight = alignment_weight(los.distance, params)[:, None]
+    return -los.sum_over_edges(weight * (velocities[los.i] - velocities[los.j]))
+
+
+def herding_force(
+    positions: np.ndarray, velocities: np.ndarray, herding: np.ndarray, centre: VirtualCentre,
+    params: ShepherdingParams,
+) -> np.ndarray:
+    """f_herd of eq. 14: κ3 ς_i (p̂_i − p_i) + κ4 (v̂_i − v_i) + â_i, ``(n, d)``."""
+    pull = params.kappa3 * herding[:, None] * (centre.p_hat - positions)
+    return pull + params.kappa4 * (centre.v_hat - velocities) + centre.a_hat
+
+
+def shepherding_acceleration(
+    positions: np.ndarray, velocities: np.ndarray, los: NeighbourGraph, herding: np.ndarray,
+    centre: VirtualCentre, params: ShepherdingParams,
+) -> np.ndarray:
+    """The full law u_i = f_inter + f_herd + f_align (eq. 12), saturated if configured: ``(n, d)`` m/s²."""
+    u = (
+        interaction_force(los, params)
+        + herding_force(positions, velocities, herding, centre, params)
+        + alignment_force(los, velocities, params)
+    )
+    return saturate(u, params.max_acceleration)
+
+
+class ShepherdingController:
+    """The paper's integrated negotiation–control scheme behind the shared controller call shape.
+
+    After each call, ``centre`` (the negotiated estimates), ``herding`` (``(n,)`` role flags ς) and
+    ``graph`` (the metric graph) describe the step, for recording and metrics.
+    """
+
+    name = "shepherding"
+
+    def __init__(
+        self, params: ShepherdingParams | None = None, negotiation: NegotiationParams | None = None
+    ) -> None:
+        self.params = params or ShepherdingParams()
+        self.negotiator = Negotiator(negotiation)
+        self.herding: np.ndarray | None = None
+        self.graph: NeighbourGraph | None = None
+
+    @property
+    def centre(self) -> VirtualCentre | None:
+        return self.negotiator.centre
+
+    def reset(
+        self, state: SwarmState, *, informed: np.ndarray | None = None, reference: Reference | None = None
+    ) -> None:
+        self.negotiator.reset(state.positions, informed=informed, reference=reference)
+        self.graph = metric_graph(state.positions, self.params.r_s)
+        _, self.herding = line_of_sight(self.graph, self.params.n_sectors, self.params.heading)
+
+    def initialise(self, state: SwarmState, dt: float) -> float:
+        """Run the negotiation-only initialisation phase at ``state`` (robots held still); returns seconds."""
+        return self.negotiator.initialise(metric_graph(state.positions, self.params.r_s), state.time, dt)
+
+    def __call__(self, state: SwarmState, dt: float) -> np.ndarray:
+        self.graph = metric_graph(state.positions, self.params.r_s)
+        centre = self.negotiator.step(self.graph, state.time, dt)
+        los, self.herding = line_of_sight(self.graph, self.params.n_sectors, self.params.heading)
+        return shepherding_acceleration(state.positions, state.velocities, los, self.herding, centre, self.params)
