@@ -25,6 +25,7 @@ class NeighbourGraph:
         j: ``(e,)`` int64, neighbour robot of each edge.
         offset: ``(e, d)`` float, ``p_j − p_i`` in metres.
         distance: ``(e,)`` float, ``‖p_j − p_i‖`` in metres.
+        azimuth: ``(e,)`` float, world-frame bearing atan2 of ``p_j − p_i`` (x, y), radians in (−π, π].
     """
 
     n: int
@@ -32,6 +33,7 @@ class NeighbourGraph:
     j: np.ndarray
     offset: np.ndarray
     distance: np.ndarray
+    azimuth: np.ndarray
 
     @property
     def degree(self) -> np.ndarray:
@@ -41,7 +43,9 @@ class NeighbourGraph:
     def subset(self, edges: np.ndarray) -> NeighbourGraph:
         """The graph restricted to ``edges`` (indices into this graph's edges, kept in ``i`` order)."""
         edges = np.sort(edges)
-        return NeighbourGraph(self.n, self.i[edges], self.j[edges], self.offset[edges], self.distance[edges])
+        return NeighbourGraph(
+            self.n, self.i[edges], self.j[edges], self.offset[edges], self.distance[edges], self.azimuth[edges]
+        )
 
     def sum_over_edges(self, values: np.ndarray) -> np.ndarray:
         """Sum per-edge ``values`` into their receiving robot.
@@ -73,37 +77,40 @@ def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
         The symmetric graph as a directed edge list sorted by receiving robot.
     """
     positions = np.asarray(positions, dtype=float)
-    n = positions.shape[0]
-    pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray")
-    if pairs.size:
-        offset = positions[pairs[:, 1]] - positions[pairs[:, 0]]
-        distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
-        keep = distance < radius  # query_pairs is inclusive (≤ r)
+    n, d = positions.shape
+    pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray").reshape(-1, 2)
+    offset = positions[pairs[:, 1]] - positions[pairs[:, 0]]
+    distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
+    if not np.all(distance < radius):  # query_pairs is inclusive (≤ r)
+        keep = distance < radius
         pairs, offset, distance = pairs[keep], offset[keep], distance[keep]
-    else:
-        offset = np.zeros((0, positions.shape[1]))
-        distance = np.zeros(0)
-    i = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.int64)
-    j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.int64)
-    offset = np.concatenate([offset, -offset])
-    distance = np.concatenate([distance, distance])
-    order = np.argsort(i, kind="stable")
-    return NeighbourGraph(n, i[order], j[order], offset[order], distance[order])
+    azimuth = np.arctan2(offset[:, 1], offset[:, 0]) if d >= 2 else np.zeros(len(pairs))
+    i = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    order = np.argsort(i)
+    half = len(pairs)
+    back = order >= half  # reversed copies: j → i, offset negated, azimuth turned by π
+    src = np.where(back, order - half, order)
+    sign = np.where(back, -1.0, 1.0)
+    return NeighbourGraph(
+        n, i[order], np.concatenate([pairs[:, 1], pairs[:, 0]])[order], offset[src] * sign[:, None],
+        distance[src], np.where(back, np.where(azimuth[src] > 0, azimuth[src] - np.pi, azimuth[src] + np.pi),
+                                azimuth[src]),
+    )
 
 
-def sector_index(offset: np.ndarray, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:
+def sector_index(azimuth: np.ndarray, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:
     """Vision sector of each neighbour: k such that ⟨θ_ij − θ_i⟩ ∈ [k·2π/m, (k+1)·2π/m) (SPEC A5).
 
     Args:
-        offset: ``(e, d)`` relative positions ``p_j − p_i`` (only x and y are used).
+        azimuth: ``(e,)`` world-frame bearing θ_ij of each neighbour, radians.
         n_sectors: number of sectors m.
         heading: orientation θ_i of the receiving robot, radians (scalar or ``(e,)``).
 
     Returns:
         ``(e,)`` int64 sector indices in ``[0, m)``.
     """
-    azimuth = np.mod(np.arctan2(offset[:, 1], offset[:, 0]) - heading, TWO_PI)
-    return np.minimum((azimuth * (n_sectors / TWO_PI)).astype(np.int64), n_sectors - 1)
+    relative = np.mod(azimuth - heading, TWO_PI)
+    return np.minimum((relative * (n_sectors / TWO_PI)).astype(np.int64), n_sectors - 1)
 
 
 def line_of_sight(
@@ -122,8 +129,9 @@ def line_of_sight(
         robot, i.e. one with fewer than m occupied sectors.
     """
     heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[graph.i]
-    key = graph.i * n_sectors + sector_index(graph.offset, n_sectors, heading_e)
-    order = np.lexsort((graph.distance, key))
+    key = graph.i * n_sectors + sector_index(graph.azimuth, n_sectors, heading_e)
+    # one sort by (robot, sector, distance): distances are < r_s, so key + distance / (r_s + 1) orders all three
+    order = np.argsort(key + graph.distance / (graph.distance.max(initial=0.0) + 1.0))
     sorted_key = key[order]
     first = np.ones(order.size, dtype=bool)
     first[1:] = sorted_key[1:] != sorted_key[:-1]
@@ -145,7 +153,7 @@ def sector_table(los: NeighbourGraph, n_sectors: int = 6, heading: float | np.nd
     """
     heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[los.i]
     table = np.full((los.n, n_sectors), -1, dtype=np.int64)
-    table[los.i, sector_index(los.offset, n_sectors, heading_e)] = los.j
+    table[los.i, sector_index(los.azimuth, n_sectors, heading_e)] = los.j
     return table
 
 

@@ -70,13 +70,15 @@ def velocity_gain(degree: np.ndarray, params: NegotiationParams) -> np.ndarray:
 def adjacency_matrix(graph: NeighbourGraph) -> csr_matrix:
     """Sparse ``(n, n)`` 0/1 adjacency a_ij of a graph whose edges are sorted by ``i``."""
     indptr = np.zeros(graph.n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(graph.i, minlength=graph.n), out=indptr[1:])
+    np.cumsum(graph.degree, out=indptr[1:])
     return csr_matrix((np.ones(graph.i.size), graph.j, indptr), shape=(graph.n, graph.n))
 
 
 def negotiation_acceleration(
-    centre: VirtualCentre,
-    adjacency: csr_matrix,
+    p_hat: np.ndarray,
+    v_hat: np.ndarray,
+    a_hat: np.ndarray,
+    disagreement: np.ndarray,
     degree: np.ndarray,
     c2: np.ndarray,
     params: NegotiationParams,
@@ -86,8 +88,9 @@ def negotiation_acceleration(
     """â_i of eq. 3 (no reference) or eqs. 8a/8b (with a reference), for all robots at once.
 
     Args:
-        centre: current estimates; ``centre.a_hat`` holds the previous sub-step's â (used by 8b).
-        adjacency: sparse adjacency a_ij of the metric graph.
+        p_hat, v_hat: ``(n, d)`` current estimates.
+        a_hat: ``(n, d)`` the previous sub-step's â (the neighbours' messages used by eq. 8b).
+        disagreement: ``(n, 3d)`` ``L @ [p̂, v̂, â]``, i.e. Σ_j a_ij (x_i − x_j) for x = p̂, v̂, â.
         degree: ``(n,)`` γ_i.
         c2: ``(n,)`` velocity gains c2_i.
         params: protocol gains.
@@ -97,19 +100,15 @@ def negotiation_acceleration(
     Returns:
         ``(n, d)`` â in m/s².
     """
-    d = centre.p_hat.shape[1]
-    track = reference is not None
-    stacked = np.hstack([centre.p_hat, centre.v_hat, centre.a_hat]) if track else np.hstack(
-        [centre.p_hat, centre.v_hat]
-    )
-    sums = adjacency @ stacked  # Σ_j a_ij [p̂_j, v̂_j, (â_j)]
-    g = degree[:, None].astype(float)
-    coupling = params.c1 * (g * centre.p_hat - sums[:, :d]) + c2[:, None] * (g * centre.v_hat - sums[:, d:2 * d])
-    if not track:
-        return -coupling - centre.v_hat
+    d = p_hat.shape[1]
+    coupling = params.c1 * disagreement[:, :d] + c2[:, None] * disagreement[:, d:2 * d]
+    if reference is None:
+        return -coupling - v_hat
     p_t, v_t, a_t = reference
-    informed_term = params.c1 * (centre.p_hat - p_t) + c2[:, None] * (centre.v_hat - v_t) - a_t
-    neighbour_mean = sums[:, 2 * d:] / np.maximum(g, 1.0)
+    informed_term = params.c1 * (p_hat - p_t) + c2[:, None] * (v_hat - v_t) - a_t
+    # (1/γ_i) Σ_j a_ij â_j = â_i − (L â)_i / γ_i; an isolated robot hears nothing (0)
+    neighbour_mean = np.where(degree[:, None] > 0, a_hat - disagreement[:, 2 * d:] / np.maximum(degree, 1)[:, None],
+                              0.0)
     return -coupling + np.where(informed[:, None], -informed_term, neighbour_mean)
 
 
@@ -151,19 +150,24 @@ class Negotiator:
         params = self.params
         adjacency = adjacency_matrix(graph)
         degree = graph.degree
+        gamma = degree[:, None].astype(float)
         c2 = velocity_gain(degree, params)
         h = dt / params.substeps
-        c = self.centre
+        d = self.centre.p_hat.shape[1]
+        packed = np.hstack([self.centre.p_hat, self.centre.v_hat, self.centre.a_hat])  # (n, 3d)
+        p_hat, v_hat, a_hat = packed[:, :d], packed[:, d:2 * d], packed[:, 2 * d:]
         for k in range(params.substeps):
             ref = None
             if self.reference is not None:
                 s = self.reference(t + k * h)
                 ref = (s.position, s.velocity, s.acceleration)
-            a_hat = negotiation_acceleration(c, adjacency, degree, c2, params, self.informed, ref)
-            v_hat = c.v_hat + h * a_hat
-            c = VirtualCentre(c.p_hat + h * v_hat, v_hat, a_hat)
-        self.centre = c
-        return c
+            a_hat[:] = negotiation_acceleration(
+                p_hat, v_hat, a_hat, gamma * packed - adjacency @ packed, degree, c2, params, self.informed, ref
+            )
+            v_hat += h * a_hat
+            p_hat += h * v_hat
+        self.centre = VirtualCentre(p_hat, v_hat, a_hat)
+        return self.centre
 
     def initialise(self, graph: NeighbourGraph, t: float, dt: float) -> float:
         """Initialisation phase (SPEC §2.3 rule 4): negotiate with robots held still.

@@ -120,7 +120,7 @@ def simulate(
     controller.reset(swarm.state(), informed=scenario.informed, reference=scenario.reference)
     if initialise and hasattr(controller, "initialise"):
         controller.initialise(swarm.state(), dt)
-    total = int(round(duration / dt))
+    total = round(duration / dt)
     rows: list[tuple] = []
 
     def record() -> None:
