@@ -61,6 +61,8 @@ class NeighbourGraph:
 
 def segment_sum(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     """``out[k] = Σ_{e: index[e] = k} values[e]`` for ``(e,)`` or ``(e, d)`` values (bincount per column)."""
+    if index.size == 0:  # bincount of nothing is int64; keep float zeros
+        return np.zeros((n, *values.shape[1:]))
     if values.ndim == 1:
         return np.bincount(index, weights=values, minlength=n)
     return np.stack([np.bincount(index, weights=values[:, c], minlength=n) for c in range(values.shape[1])], 1)

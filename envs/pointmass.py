@@ -7,13 +7,17 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from herdsim.controllers.base import SwarmController, SwarmState, as_state, check_range
 from herdsim.envs import metrics
+from herdsim.envs.io import write_npz
 from herdsim.envs.scenarios import Scenario
 
 
@@ -76,8 +80,25 @@ class Trajectory:
     metrics: dict[str, np.ndarray]
     info: dict = field(default_factory=dict)
 
+    _ARRAYS: ClassVar[tuple[str, ...]] = ("times", "positions", "velocities", "p_hat", "v_hat", "herding")
+
     def final_metrics(self) -> dict[str, float]:
+        """The last recorded value of every metric."""
         return {k: float(v[-1]) for k, v in self.metrics.items()}
+
+    def save(self, path: str | Path) -> None:
+        """Write the trajectory to a compressed ``.npz`` atomically."""
+        arrays = {k: getattr(self, k) for k in self._ARRAYS if getattr(self, k) is not None}
+        arrays.update({f"metric_{k}": v for k, v in self.metrics.items()})
+        write_npz(path, info=np.array(json.dumps(self.info)), **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Trajectory:
+        """Read a trajectory written by :meth:`save`."""
+        with np.load(path) as data:
+            fields = {k: (data[k] if k in data else None) for k in cls._ARRAYS}
+            series = {k[len("metric_"):]: data[k] for k in data.files if k.startswith("metric_")}
+            return cls(**fields, metrics=series, info=json.loads(str(data["info"])))
 
 
 def centre_target(scenario: Scenario, t: float) -> tuple[np.ndarray, np.ndarray]:

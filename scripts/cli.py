@@ -1,0 +1,64 @@
+"""The ``herdsim`` command line: one sub-command per job.
+
+    herdsim fly      a MuJoCo quadrotor swarm flight with metrics, plots and video (the main job)
+    herdsim repro    the paper's numerical study (Figs. 3 and 4) on point-mass robots
+    herdsim perf     benchmarks that print tables (pointmass, flight, env)
+    herdsim list     registered scenarios, controllers and tasks
+
+Errors in what the user asked for (bad option values, unwritable paths, a missing renderer) end the
+program with a one-line message and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import logging
+import sys
+from collections.abc import Sequence
+
+# sub-command → module with ``add_arguments(parser)`` and ``run(args) -> int``
+COMMANDS = {
+    "fly": ("herdsim.scripts.fly", "fly a MuJoCo quadrotor swarm (the paper's flight study, Fig. 5)"),
+    "repro": ("herdsim.scripts.repro", "reproduce the paper's numerical study (Figs. 3-4) on point masses"),
+    "perf": ("herdsim.scripts.perf", "speed benchmarks, printed as Markdown tables"),
+    "list": ("herdsim.scripts.listing", "list registered scenarios, controllers and tasks"),
+}
+
+
+class UserError(Exception):
+    """A problem with what the user asked for: reported in one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="herdsim", description=__doc__.split("\n\n")[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        if importlib.util.find_spec(module) is None:  # a sub-command whose module is not installed
+            continue
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        importlib.import_module(module).add_arguments(p)
+        p.set_defaults(_module=module)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(message)s")
+    try:
+        return int(importlib.import_module(args._module).run(args) or 0)
+    except (UserError, ValueError, FileNotFoundError, PermissionError, OSError) as err:
+        if args.verbose:
+            raise
+        print(f"herdsim {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"herdsim {args.command}: interrupted; results written so far are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Figures in the paper's style, drawn from saved runs with matplotlib (Agg, headless)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from herdsim.envs.io import atomic_path  # noqa: E402
+from herdsim.envs.pointmass import Trajectory  # noqa: E402
+
+HERDING_COLOUR, HERDED_COLOUR = "tab:blue", "tab:green"
+METHOD_COLOURS = {"shepherding": "tab:red", "olfati": "tab:purple", "olfati2": "tab:pink",
+                  "earlier_law": "tab:orange"}
+METRIC_LABELS = {"m1": "M1 uniformity [m]", "m2": "M2 radius [m]", "m3": "M3 polarisation",
+                 "components": "components"}
+
+
+def save(fig: plt.Figure, path: Path) -> str:
+    """Save ``fig`` atomically as PNG and close it; returns the path as a string."""
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    plt.close(fig)
+    return str(path)
+
+
+def draw_swarm(ax: plt.Axes, traj: Trajectory, *, trail_every: int = 5, body_radius: float = 1.5) -> None:
+    """Trajectories (thin grey) and final positions (discs of the body radius, coloured by role)."""
+    pos = traj.positions
+    ax.plot(pos[::trail_every, :, 0], pos[::trail_every, :, 1], color="0.75", lw=0.4, zorder=1)
+    final = pos[-1]
+    colours = HERDED_COLOUR if traj.herding is None else np.where(traj.herding[-1], HERDING_COLOUR, HERDED_COLOUR)
+    ax.scatter(final[:, 0], final[:, 1], s=12, c=colours, zorder=3, linewidths=0)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.tick_params(labelsize=6)
+
+
+def fig3a(runs: dict, cases: list[str], methods: list[str], labels: dict[str, str]) -> plt.Figure:
+    fig, axes = plt.subplots(len(methods), len(cases), figsize=(3.2 * len(cases), 3.0 * len(methods)), squeeze=False)
+    for r, method in enumerate(methods):
+        for c, case in enumerate(cases):
+            ax = axes[r, c]
+            traj = runs.get((case, method))
+            if traj is None:
+                ax.axis("off")
+                continue
+            draw_swarm(ax, traj)
+            comps = int(traj.metrics["components"][-1])
+            ax.set_title(f"{case}, {labels[method]}\nn={traj.positions.shape[1]}, {comps} component(s)", fontsize=7)
+    fig.suptitle("Fig. 3(a) reconstructed: final configurations and trajectories", fontsize=9)
+    return fig
+
+
+def fig3b(runs: dict, cases: list[str], methods: list[str], labels: dict[str, str]) -> plt.Figure:
+    keys = list(METRIC_LABELS)
+    fig, axes = plt.subplots(len(keys), len(cases), figsize=(3.2 * len(cases), 2.0 * len(keys)), squeeze=False)
+    for c, case in enumerate(cases):
+        for r, key in enumerate(keys):
+            ax = axes[r, c]
+            for method in methods:
+                traj = runs.get((case, method))
+                if traj is not None:
+                    ax.plot(traj.times, traj.metrics[key], color=METHOD_COLOURS.get(method), lw=0.9,
+                            label=labels[method])
+            ax.set_ylabel(METRIC_LABELS[key], fontsize=7)
+            ax.tick_params(labelsize=6)
+            if r == 0:
+                ax.set_title(case, fontsize=8)
+            if r == len(keys) - 1:
+                ax.set_xlabel("t [s]", fontsize=7)
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle("Fig. 3(b) reconstructed: performance metrics", fontsize=9)
+    return fig
+
+
+def fig3c(runs: dict, cases: list[str]) -> plt.Figure:
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3))
+    for case in cases:
+        traj = runs.get((case, "shepherding"))
+        if traj is None:
+            continue
+        axes[0].semilogy(traj.times, np.maximum(traj.metrics["negotiation_pos_error"], 1e-6), label=case, lw=0.9)
+        axes[1].semilogy(traj.times, np.maximum(traj.metrics["negotiation_vel_error"], 1e-6), label=case, lw=0.9)
+    axes[0].set_ylabel("max ‖p̂_i − mean p_i(0)‖ [m]")
+    axes[1].set_ylabel("max ‖v̂_i‖ [m/s]")
+    for ax in axes:
+        ax.set_xlabel("t [s]")
+        ax.legend(fontsize=7)
+    fig.suptitle("Fig. 3(c) reconstructed: negotiation errors of the shepherding scheme", fontsize=9)
+    return fig
+
+
+def fig4(traj: Trajectory) -> plt.Figure:
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    ax = axes[0]
+    draw_swarm(ax, traj, trail_every=10)
+    centre = traj.p_hat.mean(axis=1) if traj.p_hat is not None else traj.positions.mean(axis=1)
+    ax.plot(centre[:, 0], centre[:, 1], "k--", lw=1.0, label="negotiated centre")
+    ax.set_title("(a) trajectories; blue herding, green herded", fontsize=8)
+    ax.legend(fontsize=7)
+    ax = axes[1]
+    ax.semilogy(traj.times, np.maximum(traj.metrics["negotiation_pos_error"], 1e-6), label="max ‖p̂_i − p_t‖ [m]")
+    ax.semilogy(traj.times, np.maximum(traj.metrics["negotiation_vel_error"], 1e-6), label="max ‖v̂_i − v_t‖ [m/s]")
+    ax.set_xlabel("t [s]")
+    ax.set_title("(b) negotiation errors", fontsize=8)
+    ax.legend(fontsize=7)
+    ax = axes[2]
+    for key in ("m1", "m2", "m3"):
+        ax.plot(traj.times, traj.metrics[key], label=METRIC_LABELS[key], lw=0.9)
+    ax.set_xlabel("t [s]")
+    ax.set_title("(c) metrics", fontsize=8)
+    ax.legend(fontsize=7)
+    fig.suptitle("Fig. 4 reconstructed: tracking a moving virtual centre with 1/5 informed robots", fontsize=9)
+    return fig
+
+
+def draw_repro(out: Path, rows: list[dict]) -> list[str]:
+    """All reproduction figures for the runs in ``rows``; returns the written paths."""
+    from herdsim.scripts.repro import load_runs
+
+    runs = load_runs(out, rows)
+    labels = {r["method"]: r["label"] for r in rows}
+    fig3_rows = [r for r in rows if r["case"] != "track"]
+    cases = list(dict.fromkeys(r["case"] for r in fig3_rows))
+    methods = list(dict.fromkeys(r["method"] for r in fig3_rows))
+    written = []
+    if fig3_rows:
+        written.append(save(fig3a(runs, cases, methods, labels), out / "fig3a_configurations.png"))
+        written.append(save(fig3b(runs, cases, methods, labels), out / "fig3b_metrics.png"))
+        if "shepherding" in methods:
+            written.append(save(fig3c(runs, cases), out / "fig3c_negotiation.png"))
+    if ("track", "shepherding") in runs:
+        written.append(save(fig4(runs[("track", "shepherding")]), out / "fig4_tracking.png"))
+    return written

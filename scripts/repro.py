@@ -1,0 +1,119 @@
+"""``herdsim repro``: the paper's numerical study (§5.2, Figs. 3 and 4) on point-mass robots.
+
+Runs the three methods (shepherding, Olfati-Saber Alg. 1, the reconstructed earlier law [11]) on the
+four reconstructed Fig. 3 cases and the shepherding scheme on the Fig. 4 tracking case. Each run is
+written as soon as it finishes (``runs/<case>__<method>.npz``) together with the updated metrics table
+(``metrics.json``, ``metrics.md``); rerunning the command skips finished runs, so an interrupted
+reproduction resumes. Figures are drawn from the saved runs at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from herdsim.controllers.registry import CONTROLLERS, make_controller
+from herdsim.envs import metrics
+from herdsim.envs.io import ensure_writable_dir, write_json, write_text
+from herdsim.envs.pointmass import Trajectory, simulate
+from herdsim.envs.scenarios import make_scenario
+
+log = logging.getLogger(__name__)
+
+CASES = ("case1", "case2", "case3", "case4")
+METHODS = ("shepherding", "olfati", "earlier_law")
+TRACK_RUNS = (("track", "shepherding"),)
+
+# columns of the metrics table: key in the summary row → header
+COLUMNS = {
+    "case": "case", "method": "method", "n": "n", "m1": "M1 [m]", "m2": "M2 [m]", "m3": "M3",
+    "components": "components", "min_distance": "min dist [m]", "void": "void", "nn_mean": "mean nn [m]",
+    "herding_fraction": "herding", "negotiation_pos_error": "neg. err p [m]", "settle_time": "settle [s]",
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="results/repro", help="output folder (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="scenario seed (default: %(default)s)")
+    parser.add_argument("--seconds", type=float, default=None, help="override every run's duration")
+    parser.add_argument("--dt", type=float, default=0.01, help="control step in s (default: %(default)s)")
+    parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES, help="Fig. 3 cases to run")
+    parser.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS, help="methods to run")
+    parser.add_argument("--no-track", action="store_true", help="skip the Fig. 4 tracking run")
+    parser.add_argument("--no-figures", action="store_true", help="skip drawing the figures")
+    parser.add_argument("--force", action="store_true", help="rerun runs whose results already exist")
+
+
+def planned_runs(args: argparse.Namespace) -> list[tuple[str, str]]:
+    runs = [(case, method) for case in args.cases for method in args.methods]
+    return runs if args.no_track else runs + list(TRACK_RUNS)
+
+
+def summarise(case: str, method: str, traj: Trajectory, wall: float) -> dict:
+    """One row of the metrics table: final metrics plus the settle time of M2 (5 % band)."""
+    final = traj.final_metrics()
+    row = {"case": case, "method": method, "label": CONTROLLERS[method].label, "n": traj.positions.shape[1]}
+    row.update({k: final.get(k, float("nan")) for k in COLUMNS if k not in row})
+    row["nn_mean"] = float(metrics.nearest_neighbour_distances(traj.positions[-1]).mean())
+    row["settle_time"] = float(metrics.settle_time(traj.times, traj.metrics["m2"], 0.05))
+    row["wall_s"] = wall
+    return row
+
+
+def markdown_table(rows: list[dict]) -> str:
+    def fmt(v: object) -> str:
+        if isinstance(v, float):
+            return "—" if not np.isfinite(v) else (f"{v:.0f}" if abs(v) >= 100 else f"{v:.3g}")
+        return str(v)
+
+    head = "| " + " | ".join(COLUMNS.values()) + " |"
+    rule = "|" + "---|" * len(COLUMNS)
+    body = ["| " + " | ".join(fmt(r["label"] if k == "method" else r[k]) for k in COLUMNS) + " |" for r in rows]
+    return "\n".join([head, rule, *body]) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    out = ensure_writable_dir(args.out)
+    runs_dir = ensure_writable_dir(out / "runs")
+    rows: list[dict] = []
+    for case, method in planned_runs(args):
+        path = runs_dir / f"{case}__{method}.npz"
+        scenario = make_scenario(case, seed=args.seed)
+        if path.exists() and not args.force:
+            traj = Trajectory.load(path)
+            log.info("%-6s %-12s already done (%s)", case, method, path)
+            wall = traj.info.get("wall_s", float("nan"))
+        else:
+            controller = make_controller(method)
+            duration = scenario.duration if args.seconds is None else args.seconds
+            steps = round(duration / args.dt)
+            with tqdm(total=steps, desc=f"{case} {method}", unit="step", leave=False) as bar:
+                start = time.perf_counter()
+                traj = simulate(scenario, controller, duration=duration, dt=args.dt,
+                                progress=lambda k, total: bar.update(1))
+                wall = time.perf_counter() - start
+            traj.info.update(seed=args.seed, wall_s=wall, description=scenario.description)
+            traj.save(path)
+        rows.append(summarise(case, method, traj, wall))
+        r = rows[-1]
+        log.info("%-6s %-20s n=%-4d components=%d M1=%.3f M2=%.2f void=%.2f (%.1f s)", case, r["label"], r["n"],
+                 r["components"], r["m1"], r["m2"], r["void"], wall)
+        write_json(out / "metrics.json", {"seed": args.seed, "dt": args.dt, "runs": rows})
+        write_text(out / "metrics.md", markdown_table(rows))
+    if not args.no_figures:
+        from herdsim.scripts import figures
+
+        for name in figures.draw_repro(out, rows):
+            log.info("wrote %s", name)
+    print(markdown_table(rows))
+    return 0
+
+
+def load_runs(out: Path, rows: list[dict]) -> dict[tuple[str, str], Trajectory]:
+    """The saved trajectories of ``rows``, keyed by (case, method)."""
+    return {(r["case"], r["method"]): Trajectory.load(out / "runs" / f"{r['case']}__{r['method']}.npz") for r in rows}
