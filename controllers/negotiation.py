@@ -143,6 +143,14 @@ class Negotiator:
         self.informed = informed if reference is not None else None
         self.reference = reference
 
+    def set_reference(self, reference: Reference | None, informed: np.ndarray | None = None) -> None:
+        """Switch between free swarming and tracking mid-episode, keeping the current estimates."""
+        if self.centre is None:
+            raise RuntimeError("Negotiator.set_reference called before reset()")
+        estimates = self.centre
+        self.reset(estimates.p_hat, informed=informed, reference=reference)
+        self.centre = estimates
+
     def step(self, graph: NeighbourGraph, t: float, dt: float) -> VirtualCentre:
         """Advance the estimates from ``t`` to ``t + dt`` with the graph frozen; returns the new centre."""
         if self.centre is None:

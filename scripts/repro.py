@@ -32,7 +32,7 @@ TRACK_RUNS = (("track", "shepherding"),)
 # columns of the metrics table: key in the summary row → header
 COLUMNS = {
     "case": "case", "method": "method", "n": "n", "m1": "M1 [m]", "m2": "M2 [m]", "m3": "M3",
-    "components": "components", "min_distance": "min dist [m]", "void": "void", "nn_mean": "mean nn [m]",
+    "components": "components", "min_distance": "min dist [m]", "void": "void", "mean_nn": "mean nn [m]",
     "herding_fraction": "herding", "negotiation_pos_error": "neg. err p [m]", "settle_time": "settle [s]",
 }
 
@@ -59,7 +59,6 @@ def summarise(case: str, method: str, traj: Trajectory, wall: float) -> dict:
     final = traj.final_metrics()
     row = {"case": case, "method": method, "label": CONTROLLERS[method].label, "n": traj.positions.shape[1]}
     row.update({k: final.get(k, float("nan")) for k in COLUMNS if k not in row})
-    row["nn_mean"] = float(metrics.nearest_neighbour_distances(traj.positions[-1]).mean())
     row["settle_time"] = float(metrics.settle_time(traj.times, traj.metrics["m2"], 0.05))
     row["wall_s"] = wall
     return row
