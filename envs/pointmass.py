@@ -96,7 +96,7 @@ class Trajectory:
     def load(cls, path: str | Path) -> Trajectory:
         """Read a trajectory written by :meth:`save`."""
         with np.load(path) as data:
-            fields = {k: (data[k] if k in data else None) for k in cls._ARRAYS}
+            fields = {k: data.get(k) for k in cls._ARRAYS}
             series = {k[len("metric_"):]: data[k] for k in data.files if k.startswith("metric_")}
             return cls(**fields, metrics=series, info=json.loads(str(data["info"])))
 

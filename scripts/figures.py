@@ -7,11 +7,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from herdsim.envs.io import atomic_path  # noqa: E402
-from herdsim.envs.pointmass import Trajectory  # noqa: E402
+from herdsim.envs.io import atomic_path
+from herdsim.envs.pointmass import Trajectory
 
 HERDING_COLOUR, HERDED_COLOUR = "tab:blue", "tab:green"
 METHOD_COLOURS = {"shepherding": "tab:red", "olfati": "tab:purple", "olfati2": "tab:pink",
