@@ -40,7 +40,8 @@ def draw_swarm(ax: plt.Axes, traj: Trajectory, *, trail_every: int = 5, body_rad
 
 
 def fig3a(runs: dict, cases: list[str], methods: list[str], labels: dict[str, str]) -> plt.Figure:
-    fig, axes = plt.subplots(len(methods), len(cases), figsize=(3.2 * len(cases), 3.0 * len(methods)), squeeze=False)
+    fig, axes = plt.subplots(len(methods), len(cases), figsize=(3.2 * len(cases), 3.0 * len(methods)),
+                             squeeze=False, layout="constrained")
     for r, method in enumerate(methods):
         for c, case in enumerate(cases):
             ax = axes[r, c]
@@ -57,7 +58,8 @@ def fig3a(runs: dict, cases: list[str], methods: list[str], labels: dict[str, st
 
 def fig3b(runs: dict, cases: list[str], methods: list[str], labels: dict[str, str]) -> plt.Figure:
     keys = list(METRIC_LABELS)
-    fig, axes = plt.subplots(len(keys), len(cases), figsize=(3.2 * len(cases), 2.0 * len(keys)), squeeze=False)
+    fig, axes = plt.subplots(len(keys), len(cases), figsize=(3.2 * len(cases), 2.0 * len(keys)),
+                             squeeze=False, layout="constrained")
     for c, case in enumerate(cases):
         for r, key in enumerate(keys):
             ax = axes[r, c]
@@ -78,7 +80,7 @@ def fig3b(runs: dict, cases: list[str], methods: list[str], labels: dict[str, st
 
 
 def fig3c(runs: dict, cases: list[str]) -> plt.Figure:
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3))
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3), layout="constrained")
     for case in cases:
         traj = runs.get((case, "shepherding"))
         if traj is None:
@@ -95,7 +97,7 @@ def fig3c(runs: dict, cases: list[str]) -> plt.Figure:
 
 
 def fig4(traj: Trajectory) -> plt.Figure:
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4), layout="constrained")
     ax = axes[0]
     draw_swarm(ax, traj, trail_every=10)
     centre = traj.p_hat.mean(axis=1) if traj.p_hat is not None else traj.positions.mean(axis=1)
