@@ -1,5 +1,6 @@
 """Shared fixtures: small deterministic swarms."""
 
+import herdsim.envs  # noqa: F401  (picks MUJOCO_GL before any test module imports mujoco)
 import numpy as np
 import pytest
 
