@@ -1,8 +1,9 @@
 """Shared fixtures: small deterministic swarms."""
 
-import herdsim.envs  # noqa: F401  (picks MUJOCO_GL before any test module imports mujoco)
 import numpy as np
 import pytest
+
+import herdsim.envs  # noqa: F401  (picks MUJOCO_GL before any test module imports mujoco)
 
 
 def hex_lattice(rings: int, spacing: float, rotation: float = 0.0) -> np.ndarray:
