@@ -44,7 +44,8 @@ class NeighbourGraph:
         """The graph restricted to ``edges`` (indices into this graph's edges, kept in ``i`` order)."""
         edges = np.sort(edges)
         return NeighbourGraph(
-            self.n, self.i[edges], self.j[edges], self.offset[edges], self.distance[edges], self.azimuth[edges]
+            self.n, self.i[edges], self.j[edges], np.take(self.offset, edges, axis=0), self.distance[edges],
+            self.azimuth[edges],
         )
 
     def sum_over_edges(self, values: np.ndarray) -> np.ndarray:
@@ -79,25 +80,18 @@ def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
         The symmetric graph as a directed edge list sorted by receiving robot.
     """
     positions = np.asarray(positions, dtype=float)
-    n, d = positions.shape
+    n = positions.shape[0]
     pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray").reshape(-1, 2)
-    offset = positions[pairs[:, 1]] - positions[pairs[:, 0]]
-    distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
-    if not np.all(distance < radius):  # query_pairs is inclusive (≤ r)
-        keep = distance < radius
-        pairs, offset, distance = pairs[keep], offset[keep], distance[keep]
-    azimuth = np.arctan2(offset[:, 1], offset[:, 0]) if d >= 2 else np.zeros(len(pairs))
-    i = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    i = np.concatenate((pairs[:, 0], pairs[:, 1]))
+    j = np.concatenate((pairs[:, 1], pairs[:, 0]))
     order = np.argsort(i)
-    half = len(pairs)
-    back = order >= half  # reversed copies: j → i, offset negated, azimuth turned by π
-    src = np.where(back, order - half, order)
-    sign = np.where(back, -1.0, 1.0)
-    return NeighbourGraph(
-        n, i[order], np.concatenate([pairs[:, 1], pairs[:, 0]])[order], offset[src] * sign[:, None],
-        distance[src], np.where(back, np.where(azimuth[src] > 0, azimuth[src] - np.pi, azimuth[src] + np.pi),
-                                azimuth[src]),
-    )
+    i, j = i[order], j[order]
+    offset = np.take(positions, j, axis=0) - np.take(positions, i, axis=0)
+    distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
+    if distance.size and distance.max() >= radius:  # query_pairs is inclusive (≤ r); eq. 2 is strict
+        keep = distance < radius
+        i, j, offset, distance = i[keep], j[keep], offset[keep], distance[keep]
+    return NeighbourGraph(n, i, j, offset, distance, np.arctan2(offset[:, 1], offset[:, 0]))
 
 
 def sector_index(azimuth: np.ndarray, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:

@@ -112,6 +112,61 @@ def negotiation_acceleration(
     return -coupling + np.where(informed[:, None], -informed_term, neighbour_mean)
 
 
+def negotiation_operator(
+    graph: NeighbourGraph, params: NegotiationParams, informed: np.ndarray | None = None, tracking: bool = False
+) -> csr_matrix:
+    """The protocol as one sparse matrix: ``â = K @ [p̂; v̂; â_prev] + forcing`` (eqs. 3, 8a, 8b).
+
+    The same equations as :func:`negotiation_acceleration`, assembled once per control step so that each
+    sub-step costs one sparse product. Rows of robot i (edges sorted by ``i``) hold, in the stacked
+    ``(3n, d)`` layout: −c1 γ_i on p̂_i and +c1 on each p̂_j; −c2_i γ_i (− 1 free, − c2_i informed) on v̂_i
+    and +c2_i on each v̂_j; in tracking mode 1/γ_i on each â_j of an uninformed robot (eq. 8b); an informed
+    robot also gets −c1 on p̂_i (eq. 8a), its reference terms going into :func:`reference_forcing`.
+
+    Returns:
+        ``(n, 3n)`` CSR matrix K.
+    """
+    n = graph.n
+    degree = graph.degree
+    gamma = degree.astype(float)
+    c2 = velocity_gain(degree, params)
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(degree, out=ptr[1:])
+    local = np.arange(graph.i.size) - ptr[graph.i]  # index of each edge within its row
+    informed = np.zeros(n, bool) if informed is None or not tracking else np.asarray(informed, bool)
+    hears = tracking & ~informed & (degree > 0)  # rows carrying the (8b) neighbour-acceleration term
+    per_row = 2 + 2 * degree + np.where(hears, degree, 0)
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(per_row, out=start[1:])
+    data = np.empty(start[-1])
+    indices = np.empty(start[-1], dtype=np.int64)
+    rows = np.arange(n)
+    data[start[:-1]] = -params.c1 * (gamma + informed)
+    indices[start[:-1]] = rows
+    pos = start[graph.i] + 1 + local
+    data[pos], indices[pos] = params.c1, graph.j
+    diag_v = start[:-1] + 1 + degree
+    data[diag_v] = -c2 * (gamma + informed) - (0.0 if tracking else 1.0)
+    indices[diag_v] = n + rows
+    pos = diag_v[graph.i] + 1 + local
+    data[pos], indices[pos] = c2[graph.i], n + graph.j
+    if tracking:
+        edge_hears = hears[graph.i]
+        pos = (diag_v[graph.i] + 1 + degree[graph.i] + local)[edge_hears]
+        data[pos] = 1.0 / gamma[graph.i][edge_hears]
+        indices[pos] = 2 * n + graph.j[edge_hears]
+    return csr_matrix((data, indices, start), shape=(n, 3 * n))
+
+
+def reference_forcing(
+    c2: np.ndarray, informed: np.ndarray, params: NegotiationParams, reference: tuple[np.ndarray, ...]
+) -> np.ndarray:
+    """``(n, d)`` the reference part of eq. 8a, c1 p_t + c2_i v_t + a_t on informed robots (0 elsewhere)."""
+    p_t, v_t, a_t = reference
+    mask = informed[:, None].astype(float)
+    return mask * (params.c1 * p_t + a_t) + (mask * c2[:, None]) * v_t
+
+
 class Negotiator:
     """Runs the negotiation protocol for one swarm: each robot's onboard communication layer.
 
@@ -151,28 +206,35 @@ class Negotiator:
         self.reset(estimates.p_hat, informed=informed, reference=reference)
         self.centre = estimates
 
+    def retain(self, keep: np.ndarray) -> None:
+        """Remove failed robots: keep the rows where ``keep`` ((n,) bool) is True; the rest negotiate on."""
+        if self.centre is None:
+            raise RuntimeError("Negotiator.retain called before reset()")
+        keep = np.asarray(keep, dtype=bool)
+        c = self.centre
+        self.centre = VirtualCentre(c.p_hat[keep], c.v_hat[keep], c.a_hat[keep])
+        if self.informed is not None:
+            self.informed = self.informed[keep]
+
     def step(self, graph: NeighbourGraph, t: float, dt: float) -> VirtualCentre:
         """Advance the estimates from ``t`` to ``t + dt`` with the graph frozen; returns the new centre."""
         if self.centre is None:
             raise RuntimeError("Negotiator.step called before reset()")
         params = self.params
-        adjacency = adjacency_matrix(graph)
-        degree = graph.degree
-        gamma = degree[:, None].astype(float)
-        c2 = velocity_gain(degree, params)
+        tracking = self.reference is not None
+        operator = negotiation_operator(graph, params, self.informed, tracking)
+        c2 = velocity_gain(graph.degree, params) if tracking else None
         h = dt / params.substeps
-        d = self.centre.p_hat.shape[1]
-        packed = np.hstack([self.centre.p_hat, self.centre.v_hat, self.centre.a_hat])  # (n, 3d)
-        p_hat, v_hat, a_hat = packed[:, :d], packed[:, d:2 * d], packed[:, 2 * d:]
+        n = graph.n
+        stacked = np.vstack([self.centre.p_hat, self.centre.v_hat, self.centre.a_hat])  # (3n, d)
+        p_hat, v_hat, a_hat = stacked[:n], stacked[n:2 * n], stacked[2 * n:]
         for k in range(params.substeps):
-            ref = None
-            if self.reference is not None:
+            a_new = operator @ stacked
+            if tracking:
                 s = self.reference(t + k * h)
-                ref = (s.position, s.velocity, s.acceleration)
-            a_hat[:] = negotiation_acceleration(
-                p_hat, v_hat, a_hat, gamma * packed - adjacency @ packed, degree, c2, params, self.informed, ref
-            )
-            v_hat += h * a_hat
+                a_new += reference_forcing(c2, self.informed, params, (s.position, s.velocity, s.acceleration))
+            a_hat[:] = a_new
+            v_hat += h * a_new
             p_hat += h * v_hat
         self.centre = VirtualCentre(p_hat, v_hat, a_hat)
         return self.centre

@@ -8,12 +8,16 @@ shared controller call shape of :mod:`herdsim.controllers.base`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from herdsim.controllers.base import Reference, SwarmState, check_choice, check_range
 from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph
 from herdsim.controllers.negotiation import NegotiationParams, Negotiator, VirtualCentre
+
+if TYPE_CHECKING:
+    from herdsim.controllers.sensing import SensingModel
 
 REPULSION_CHOICES = ("rho", "as_printed")
 ALIGNMENT_CHOICES = ("one_plus_cos", "as_printed")
@@ -106,7 +110,8 @@ def interaction_force(los: NeighbourGraph, params: ShepherdingParams) -> np.ndar
 def alignment_force(los: NeighbourGraph, velocities: np.ndarray, params: ShepherdingParams) -> np.ndarray:
     """f_align of eq. 15: −Σ_{j ∈ Ñ_i} ã(r_ij)(v_i − v_j), ``(n, d)``."""
     weight = alignment_weight(los.distance, params)[:, None]
-    return -los.sum_over_edges(weight * (velocities[los.i] - velocities[los.j]))
+    relative = np.take(velocities, los.i, axis=0) - np.take(velocities, los.j, axis=0)
+    return -los.sum_over_edges(weight * relative)
 
 
 def herding_force(
@@ -136,15 +141,23 @@ class ShepherdingController:
 
     After each call, ``centre`` (the negotiated estimates), ``herding`` (``(n,)`` role flags ς) and
     ``graph`` (the metric graph) describe the step, for recording and metrics.
+
+    Robustness hooks (:mod:`.comms`, :mod:`.sensing`, :mod:`herdsim.envs.faults`): ``negotiator``
+    replaces the ideal :class:`Negotiator` (e.g. a ``LossyNegotiator``; give it or ``negotiation``, not
+    both); with ``sensing`` the law acts on measured quantities instead of the true ones.
     """
 
     name = "shepherding"
 
     def __init__(
-        self, params: ShepherdingParams | None = None, negotiation: NegotiationParams | None = None
+        self, params: ShepherdingParams | None = None, negotiation: NegotiationParams | None = None, *,
+        negotiator: Negotiator | None = None, sensing: SensingModel | None = None,
     ) -> None:
+        if negotiator is not None and negotiation is not None:
+            raise ValueError("ShepherdingController: give negotiation parameters or a negotiator, not both")
         self.params = params or ShepherdingParams()
-        self.negotiator = Negotiator(negotiation)
+        self.negotiator = negotiator if negotiator is not None else Negotiator(negotiation)
+        self.sensing = sensing
         self.herding: np.ndarray | None = None
         self.graph: NeighbourGraph | None = None
 
@@ -159,6 +172,12 @@ class ShepherdingController:
         self.graph = metric_graph(state.positions, self.params.r_s)
         _, self.herding = line_of_sight(self.graph, self.params.n_sectors, self.params.heading)
 
+    def retain(self, keep: np.ndarray) -> None:
+        """Remove failed robots: keep those where ``keep`` ((n,) bool) is True; they negotiate on."""
+        self.negotiator.retain(keep)
+        self.herding = None if self.herding is None else self.herding[keep]
+        self.graph = None
+
     def initialise(self, state: SwarmState, dt: float) -> float:
         """Run the negotiation-only initialisation phase at ``state`` (robots held still); returns seconds."""
         return self.negotiator.initialise(metric_graph(state.positions, self.params.r_s), state.time, dt)
@@ -166,5 +185,20 @@ class ShepherdingController:
     def __call__(self, state: SwarmState, dt: float) -> np.ndarray:
         self.graph = metric_graph(state.positions, self.params.r_s)
         centre = self.negotiator.step(self.graph, state.time, dt)
+        if self.sensing is not None:
+            return self._sensed_acceleration(state, centre)
         los, self.herding = line_of_sight(self.graph, self.params.n_sectors, self.params.heading)
         return shepherding_acceleration(state.positions, state.velocities, los, self.herding, centre, self.params)
+
+    def _sensed_acceleration(self, state: SwarmState, centre: VirtualCentre) -> np.ndarray:
+        """eq. 12 on measurements: sensed graph and own state, measured relative velocities ``(n, d)``."""
+        params = self.params
+        seen = self.sensing.perceive(state, self.graph, params.heading)
+        los, self.herding = line_of_sight(seen.graph, params.n_sectors, params.heading)
+        relative = self.sensing.relative_velocities(los, state.velocities)  # v_j − v_i per edge
+        u = (
+            interaction_force(los, params)
+            + herding_force(seen.positions, seen.velocities, self.herding, centre, params)
+            + los.sum_over_edges(alignment_weight(los.distance, params)[:, None] * relative)
+        )
+        return saturate(u, params.max_acceleration)

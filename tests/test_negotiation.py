@@ -125,3 +125,26 @@ def test_invalid_parameters_name_the_field(field, value):
 def test_reference_without_informed_robot_is_rejected():
     with pytest.raises(ValueError, match="no robot is informed"):
         Negotiator().reset(np.zeros((3, 2)), informed=np.zeros(3, bool), reference=Circle())
+
+
+@pytest.mark.parametrize("tracking", [False, True])
+def test_sparse_operator_equals_the_equations(rng, tracking):
+    """The assembled operator K (used every sub-step) equals eqs. 3 / 8a / 8b term by term."""
+    from herdsim.controllers.negotiation import negotiation_operator, reference_forcing
+
+    p = jittered_lattice(rng, rings=2)
+    p[0] += 100.0  # an isolated robot: γ = 0
+    g = metric_graph(p, 8.4)
+    params = NegotiationParams()
+    c = VirtualCentre(p + rng.normal(size=p.shape), rng.normal(size=p.shape), rng.normal(size=p.shape))
+    informed = rng.random(len(p)) < 0.3
+    ref = (rng.normal(size=2), rng.normal(size=2), rng.normal(size=2)) if tracking else None
+    c2 = velocity_gain(g.degree, params)
+    packed = np.hstack([c.p_hat, c.v_hat, c.a_hat])
+    disagreement = g.degree[:, None] * packed - adjacency_matrix(g) @ packed
+    expect = negotiation_acceleration(c.p_hat, c.v_hat, c.a_hat, disagreement,
+                                      g.degree, c2, params, informed, ref)
+    got = negotiation_operator(g, params, informed, tracking) @ np.vstack([c.p_hat, c.v_hat, c.a_hat])
+    if tracking:
+        got += reference_forcing(c2, informed, params, ref)
+    np.testing.assert_allclose(got, expect, atol=1e-10)
