@@ -11,7 +11,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from herdsim.controllers.base import SwarmController, SwarmState, as_state, chec
 from herdsim.envs import metrics
 from herdsim.envs.io import write_npz
 from herdsim.envs.scenarios import Scenario
+
+if TYPE_CHECKING:
+    from herdsim.envs.faults import FaultConfig
 
 
 class PointMassSwarm:
@@ -28,6 +31,9 @@ class PointMassSwarm:
         positions: ``(n, d)`` initial positions, m.
         velocities: ``(n, d)`` initial velocities, m/s (zeros if None).
         dt: integration step, s.
+
+    ``alive`` is an ``(n,)`` bool mask; a robot removed with :meth:`fail` stops where it is (v = 0)
+    and ignores further accelerations.
     """
 
     def __init__(self, positions: np.ndarray, velocities: np.ndarray | None = None, dt: float = 0.01) -> None:
@@ -37,6 +43,7 @@ class PointMassSwarm:
         self.positions, self.velocities = state.positions, state.velocities
         self.dt = float(dt)
         self.time = 0.0
+        self.alive = np.ones(self.n, dtype=bool)
 
     @property
     def n(self) -> int:
@@ -46,14 +53,19 @@ class PointMassSwarm:
         """The current state (copies, so a controller cannot alias the integrator's arrays)."""
         return SwarmState(self.positions.copy(), self.velocities.copy(), self.time)
 
+    def fail(self, robots: np.ndarray) -> None:
+        """Remove ``robots`` (indices or an ``(n,)`` bool mask): frozen in place from now on."""
+        self.alive[robots] = False
+        self.velocities[robots] = 0.0
+
     def step(self, accelerations: np.ndarray) -> None:
-        """Advance by ``dt`` under ``(n, d)`` accelerations (m/s²): v += u dt, then p += v dt."""
+        """Advance the alive robots by ``dt`` under ``(n, d)`` accelerations (m/s²): v += u dt, p += v dt."""
         u = np.asarray(accelerations, dtype=float)
         if u.shape != self.positions.shape:
             raise ValueError(f"accelerations must have shape {self.positions.shape}; got {u.shape}")
         if not np.all(np.isfinite(u)):
             raise ValueError("accelerations contain NaN or inf; the swarm state was left unchanged")
-        self.velocities += u * self.dt
+        self.velocities += np.where(self.alive[:, None], u, 0.0) * self.dt
         self.positions += self.velocities * self.dt
         self.time += self.dt
 
@@ -69,6 +81,9 @@ class Trajectory:
         herding: ``(T, n)`` bool role flags (None where the law has no roles).
         metrics: name → ``(T,)`` series of :func:`herdsim.envs.metrics.snapshot`.
         info: free-form description (scenario, controller, parameters).
+        alive: ``(T, n)`` bool, robots not yet failed (None for runs without faults). A failed robot's
+            position stays where it failed, its velocity is 0, its p̂ / v̂ are NaN and its role False;
+            the metrics cover the alive robots only.
     """
 
     times: np.ndarray
@@ -79,8 +94,11 @@ class Trajectory:
     herding: np.ndarray | None
     metrics: dict[str, np.ndarray]
     info: dict = field(default_factory=dict)
+    alive: np.ndarray | None = None
 
-    _ARRAYS: ClassVar[tuple[str, ...]] = ("times", "positions", "velocities", "p_hat", "v_hat", "herding")
+    _ARRAYS: ClassVar[tuple[str, ...]] = (
+        "times", "positions", "velocities", "p_hat", "v_hat", "herding", "alive",
+    )
 
     def final_metrics(self) -> dict[str, float]:
         """The last recorded value of every metric."""
@@ -119,6 +137,7 @@ def simulate(
     record_every: int = 10,
     initialise: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    faults: FaultConfig | None = None,
 ) -> Trajectory:
     """Run ``controller`` on ``scenario`` with the point-mass backend.
 
@@ -130,6 +149,10 @@ def simulate(
         record_every: record every this many steps (and the last one).
         initialise: run the controller's negotiation-only initialisation phase first, if it has one.
         progress: called as ``progress(step, total_steps)`` after each step.
+        faults: failures, network and sensing faults (:mod:`herdsim.envs.faults`). Its comms and sensing
+            models are installed in ``controller`` in place (:meth:`FaultConfig.equip`). A failed robot
+            is removed: the controller sees only the alive robots and is told through its optional
+            ``retain(keep)`` method (controllers without one must hold no per-robot state).
 
     Returns:
         The recorded :class:`Trajectory`.
@@ -138,6 +161,13 @@ def simulate(
     duration = scenario.duration if duration is None else duration
     check_range("simulate", "duration", duration, 0.0, low_open=True)
     swarm = PointMassSwarm(scenario.positions, scenario.velocities, dt)
+    fail_time = None
+    if faults is not None:
+        rng = faults.rng()
+        fail_time = faults.schedule(swarm.n, rng).failure_times(swarm.n)
+        if np.count_nonzero(np.isfinite(fail_time)) > swarm.n - 2:
+            raise ValueError(f"simulate: the failure schedule leaves fewer than 2 of {swarm.n} robots alive")
+        faults.equip(controller, rng)
     controller.reset(swarm.state(), informed=scenario.informed, reference=scenario.reference)
     if initialise and hasattr(controller, "initialise"):
         controller.initialise(swarm.state(), dt)
@@ -148,33 +178,69 @@ def simulate(
         centre = getattr(controller, "centre", None)
         herding = getattr(controller, "herding", None)
         p_ref, v_ref = centre_target(scenario, swarm.time)
+        alive = swarm.alive
         snap = metrics.snapshot(
-            swarm.positions, swarm.velocities, scenario.r_s, herding=herding,
+            swarm.positions[alive], swarm.velocities[alive], scenario.r_s, herding=herding,
             p_hat=None if centre is None else centre.p_hat, v_hat=None if centre is None else centre.v_hat,
             p_ref=p_ref, v_ref=v_ref,
         )
+        if faults is not None:
+            snap["alive"] = float(alive.sum())
         rows.append((
             swarm.time, swarm.positions.copy(), swarm.velocities.copy(),
-            None if centre is None else centre.p_hat.copy(), None if centre is None else centre.v_hat.copy(),
-            None if herding is None else herding.copy(), snap,
+            None if centre is None else _scatter(centre.p_hat, alive, np.nan),
+            None if centre is None else _scatter(centre.v_hat, alive, np.nan),
+            None if herding is None else _scatter(herding, alive, False), snap,
+            None if faults is None else alive.copy(),
         ))
 
+    def apply_failures() -> None:  # robots due by now: out of every step starting at or after t_f
+        failing = swarm.alive & (fail_time <= swarm.time + 1e-9)
+        if failing.any():
+            if hasattr(controller, "retain"):
+                controller.retain(~failing[swarm.alive])
+            swarm.fail(failing)
+
+    if fail_time is not None:
+        apply_failures()
     record()
     for k in range(1, total + 1):
-        swarm.step(controller(swarm.state(), dt))
+        swarm.step(_scatter(controller(_alive_state(swarm), dt), swarm.alive, 0.0))
+        if fail_time is not None:
+            apply_failures()
         if k % record_every == 0 or k == total:
             record()
         if progress is not None:
             progress(k, total)
-    return _stack(rows, info={"scenario": scenario.name, "controller": controller.name, "dt": dt})
+    info = {"scenario": scenario.name, "controller": controller.name, "dt": dt}
+    if faults is not None:
+        info["faults"] = faults.describe()
+    return _stack(rows, info=info)
+
+
+def _alive_state(swarm: PointMassSwarm) -> SwarmState:
+    """The state of the alive robots only (the whole swarm while none has failed)."""
+    state = swarm.state()
+    if swarm.alive.all():
+        return state
+    return SwarmState(state.positions[swarm.alive], state.velocities[swarm.alive], state.time)
+
+
+def _scatter(values: np.ndarray, alive: np.ndarray, fill: float) -> np.ndarray:
+    """Rows of the alive robots, ``(n_alive, ...)``, spread to ``(n, ...)`` with ``fill`` for the failed."""
+    if alive.all():
+        return values.copy()
+    out = np.full((alive.size, *values.shape[1:]), fill, dtype=values.dtype)
+    out[alive] = values
+    return out
 
 
 def _stack(rows: list[tuple], info: dict) -> Trajectory:
-    times, pos, vel, p_hat, v_hat, herding, snaps = zip(*rows, strict=True)
+    times, pos, vel, p_hat, v_hat, herding, snaps, alive = zip(*rows, strict=True)
 
     def maybe(seq: tuple) -> np.ndarray | None:
         return None if seq[-1] is None or any(s is None for s in seq) else np.stack(seq)
 
     series = {k: np.array([s[k] for s in snaps], dtype=float) for k in snaps[0]}
     return Trajectory(np.array(times), np.stack(pos), np.stack(vel), maybe(p_hat), maybe(v_hat), maybe(herding),
-                      series, info)
+                      series, info, maybe(alive))

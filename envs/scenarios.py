@@ -672,3 +672,19 @@ __all__ = [
     "scenario_parameters",
     "track",
 ]
+
+
+@dataclass(frozen=True, eq=False)
+class Delayed:
+    """A reference started ``t0`` seconds late: ``Delayed(ref, t0)(t) = ref(t − t0)``.
+
+    Attributes:
+        reference: the reference to shift.
+        t0: start time, s.
+    """
+
+    reference: Reference
+    t0: float
+
+    def __call__(self, t: float | np.ndarray) -> ReferenceSample:
+        return self.reference(np.asarray(t, dtype=float) - self.t0)

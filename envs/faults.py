@@ -1,0 +1,195 @@
+"""Fault injection: who fails when, plus the network and sensing models, as one validated description.
+
+:class:`FailureSchedule` is pure data (events ``(time, robots)``), so any backend can replay it: the
+point-mass backend removes a failed robot (:func:`herdsim.envs.pointmass.simulate` with ``faults=``),
+a MuJoCo backend may cut its motors instead. :class:`FaultConfig` bundles a schedule (or a random
+fraction resolved per episode) with :class:`~herdsim.controllers.comms.CommsParams` and
+:class:`~herdsim.controllers.sensing.SensingParams` and a seed, and prints itself for result tables::
+
+    faults = FaultConfig(failure_fraction=0.1, failure_time=20.0, comms=CommsParams(loss=0.2), seed=3)
+    traj = simulate(make_scenario("case3", seed=0), make_controller("shepherding"), faults=faults)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from herdsim.controllers.base import check_range
+from herdsim.controllers.comms import CommsParams, LossyNegotiator
+from herdsim.controllers.sensing import SensingModel, SensingParams
+
+
+@dataclass(frozen=True)
+class FailureEvent:
+    """``robots`` (indices into the scenario's robots) fail at ``time`` s."""
+
+    time: float
+    robots: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        check_range("FailureEvent", "time", self.time, 0.0)
+        robots = tuple(int(r) for r in np.asarray(self.robots, dtype=np.int64).reshape(-1))
+        if any(r < 0 for r in robots) or not np.array_equal(np.asarray(self.robots).reshape(-1), robots):
+            raise ValueError(f"FailureEvent.robots = {self.robots!r} is invalid: it must hold indices ≥ 0")
+        object.__setattr__(self, "robots", robots)
+
+
+@dataclass(frozen=True)
+class FailureSchedule:
+    """Who fails when: a tuple of :class:`FailureEvent`; every robot fails at most once.
+
+    A robot failing at ``t_f`` takes part in every control step that starts before ``t_f`` and in none
+    after; every state recorded at ``t ≥ t_f`` shows it failed.
+    """
+
+    events: tuple[FailureEvent, ...] = ()
+
+    def __post_init__(self) -> None:
+        events = tuple(self.events)
+        if not all(isinstance(e, FailureEvent) for e in events):
+            raise ValueError("FailureSchedule.events must be FailureEvent instances")
+        robots = [r for e in events for r in e.robots]
+        if len(set(robots)) != len(robots):
+            twice = sorted({r for r in robots if robots.count(r) > 1})
+            raise ValueError(f"FailureSchedule.events is invalid: robots {twice[:10]} fail more than once")
+        object.__setattr__(self, "events", events)
+
+    @classmethod
+    def at(cls, time: float, robots: np.ndarray | tuple[int, ...]) -> FailureSchedule:
+        """One event: ``robots`` fail at ``time`` s."""
+        return cls((FailureEvent(time, tuple(np.asarray(robots).reshape(-1).tolist())),))
+
+    @property
+    def robots(self) -> tuple[int, ...]:
+        """Every robot that fails, in event order."""
+        return tuple(r for e in self.events for r in e.robots)
+
+    def failure_times(self, n: int) -> np.ndarray:
+        """``(n,)`` failure time of each robot in s (inf: never fails); ``ValueError`` for an index ≥ n."""
+        times = np.full(n, np.inf)
+        for event in self.events:
+            idx = np.asarray(event.robots, dtype=np.int64)
+            if idx.size and idx.max() >= n:
+                raise ValueError(f"FailureSchedule: robot index {int(idx.max())} is out of range for n = {n}")
+            times[idx] = event.time
+        return times
+
+    def failed(self, t: float, n: int) -> np.ndarray:
+        """``(n,)`` bool, robots failed by time ``t`` s."""
+        return self.failure_times(n) <= t
+
+    def describe(self) -> str:
+        """One line for tables, e.g. ``'10 robots at 20 s'``."""
+        if not self.events:
+            return "none"
+        return "; ".join(f"{len(e.robots)} robots at {e.time:g} s" for e in self.events)
+
+
+def random_failures(n: int, fraction: float, t_fail: float, rng: np.random.Generator) -> FailureSchedule:
+    """``round(fraction · n)`` distinct robots, chosen uniformly at random, fail at ``t_fail`` s.
+
+    Args:
+        n: number of robots.
+        fraction: fraction in [0, 1) of the robots that fail.
+        t_fail: failure time, s.
+        rng: generator for the choice.
+    """
+    check_range("random_failures", "fraction", fraction, 0.0, 1.0, high_open=True)
+    count = round(fraction * n)
+    return FailureSchedule.at(t_fail, np.sort(rng.choice(n, size=count, replace=False)))
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Everything that departs from the paper's ideal setting, for one run (all optional).
+
+    Give failures either as an explicit ``failures`` schedule or as ``failure_fraction`` of the robots
+    (chosen per episode from ``seed``) failing at ``failure_time``.
+    """
+
+    failures: FailureSchedule | None = None
+    """Explicit failure schedule (robot indices of the scenario)."""
+    failure_fraction: float = 0.0
+    """Fraction in [0, 1) of the robots that fail at ``failure_time`` (random robots; 0: none)."""
+    failure_time: float = 0.0
+    """Time in s (≥ 0) at which the ``failure_fraction`` robots fail."""
+    comms: CommsParams | None = None
+    """Message model of the negotiation protocol (None: the paper's ideal network)."""
+    sensing: SensingParams | None = None
+    """Sensing noise and field of view (None: exact sensing)."""
+    seed: int = 0
+    """Seed of the generator behind every random draw of the run (failures, losses, noise)."""
+
+    def __post_init__(self) -> None:
+        owner = "FaultConfig"
+        check_range(owner, "failure_fraction", self.failure_fraction, 0.0, 1.0, high_open=True)
+        check_range(owner, "failure_time", self.failure_time, 0.0)
+        if self.failures is not None and self.failure_fraction > 0.0:
+            raise ValueError(f"{owner}.failures and {owner}.failure_fraction are both set: give one of them")
+        if self.failures is not None and not isinstance(self.failures, FailureSchedule):
+            raise ValueError(f"{owner}.failures = {self.failures!r} is invalid: it must be a FailureSchedule")
+        if self.comms is not None and not isinstance(self.comms, CommsParams):
+            raise ValueError(f"{owner}.comms = {self.comms!r} is invalid: it must be a CommsParams")
+        if self.sensing is not None and not isinstance(self.sensing, SensingParams):
+            raise ValueError(f"{owner}.sensing = {self.sensing!r} is invalid: it must be a SensingParams")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"{owner}.seed = {self.seed!r} is invalid: it must be an integer >= 0")
+
+    def rng(self) -> np.random.Generator:
+        """A fresh generator from ``seed`` (one per run)."""
+        return np.random.default_rng(self.seed)
+
+    def schedule(self, n: int, rng: np.random.Generator) -> FailureSchedule:
+        """The failure schedule for a swarm of ``n`` robots (draws the random fraction from ``rng``)."""
+        if self.failures is not None:
+            self.failures.failure_times(n)  # validates the indices
+            return self.failures
+        if self.failure_fraction == 0.0:
+            return FailureSchedule()
+        return random_failures(n, self.failure_fraction, self.failure_time, rng)
+
+    def equip(self, controller: object, rng: np.random.Generator) -> None:
+        """Install the network and sensing models in ``controller`` (in place), through its hooks.
+
+        ``comms`` replaces ``controller.negotiator`` by a :class:`LossyNegotiator` with the same gains;
+        ``sensing`` sets ``controller.sensing``. A controller without the hook (no negotiation
+        protocol, or no sensing hook) raises ``ValueError``, so no run silently ignores a fault. Ideal
+        settings (loss 0, no delay, exact sensing, ...) install nothing: the results would be the same.
+        """
+        name = getattr(controller, "name", type(controller).__name__)
+        if self.comms is not None and not self.comms.ideal:
+            if not hasattr(controller, "negotiator"):
+                raise ValueError(f"FaultConfig.comms: controller {name!r} has no negotiation protocol")
+            controller.negotiator = LossyNegotiator(controller.negotiator.params, self.comms, rng)
+        if self.sensing is not None and not self.sensing.ideal:
+            if not hasattr(controller, "sensing"):
+                raise ValueError(f"FaultConfig.sensing: controller {name!r} has no sensing hook")
+            controller.sensing = SensingModel(self.sensing, rng)
+
+    def describe(self) -> dict[str, object]:
+        """Flat dict for result tables (ideal parts read as 0 / None / 'none')."""
+        comms = self.comms or CommsParams()
+        sensing = self.sensing or SensingParams()
+        if self.failures is not None:
+            failures = self.failures.describe()
+        elif self.failure_fraction > 0.0:
+            failures = f"{100 * self.failure_fraction:g} % at {self.failure_time:g} s"
+        else:
+            failures = "none"
+        return {
+            "failures": failures,
+            "loss": comms.loss,
+            "delay_s": comms.delay,
+            "jitter_s": comms.jitter,
+            "jitter_distribution": comms.jitter_distribution,
+            "bandwidth": comms.bandwidth,
+            "position_noise_m": sensing.position_noise,
+            "velocity_noise_mps": sensing.velocity_noise,
+            "self_position_noise_m": sensing.self_position_noise,
+            "self_velocity_noise_mps": sensing.self_velocity_noise,
+            "field_of_view_deg": round(math.degrees(sensing.field_of_view), 6),
+            "seed": int(self.seed),
+        }
