@@ -138,3 +138,44 @@ def draw_repro(out: Path, rows: list[dict]) -> list[str]:
     if ("track", "shepherding") in runs:
         written.append(save(fig4(runs[("track", "shepherding")]), out / "fig4_tracking.png"))
     return written
+
+
+def draw_flight(out: Path, log, config) -> list[str]:
+    """Top view, metrics and altitude of a :class:`herdsim.envs.flight.FlightLog`; returns the paths."""
+    t = np.array(log.times)
+    pos = np.stack(log.positions)
+    written = []
+    fig, ax = plt.subplots(figsize=(7, 6), layout="constrained")
+    ax.plot(pos[:, :, 0], pos[:, :, 1], color="0.7", lw=0.4)
+    ax.scatter(pos[0, :, 0], pos[0, :, 1], s=8, c="0.4", label="take-off")
+    ax.scatter(pos[-1, :, 0], pos[-1, :, 1], s=10, c=HERDED_COLOUR, label="final")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (east) [m]")
+    ax.set_ylabel("y (north) [m]")
+    ax.legend(fontsize=7)
+    ax.set_title(f"{config.n_drones} quadrotors, {config.controller}: top view", fontsize=9)
+    written.append(save(fig, out / "flight_topview.png"))
+
+    keys = [("m1", "M1 uniformity [m]"), ("m2", "M2 radius [m]"), ("m3", "M3 polarisation"),
+            ("components", "components"), ("tracking_error", "‖centroid − p_t‖ [m]"),
+            ("min_distance_3d", "min distance [m]")]
+    fig, axes = plt.subplots(len(keys), 1, figsize=(7, 1.6 * len(keys)), sharex=True, layout="constrained")
+    for ax, (key, label) in zip(axes, keys, strict=True):
+        ax.plot(t, log.series(key), lw=0.9)
+        ax.set_ylabel(label, fontsize=7)
+        for edge in (config.climb_end, config.track_start):
+            if np.isfinite(edge):
+                ax.axvline(edge, color="0.6", ls=":", lw=0.8)
+    axes[-1].axhline(config.collision_distance, color="tab:red", ls="--", lw=0.8)
+    axes[-1].set_xlabel("t [s] (dotted: swarm law on, reference moving)")
+    written.append(save(fig, out / "flight_metrics.png"))
+
+    fig, ax = plt.subplots(figsize=(7, 3), layout="constrained")
+    ax.fill_between(t, log.series("altitude_min"), log.series("altitude_max"), alpha=0.3, label="min–max")
+    ax.plot(t, log.series("altitude_mean"), lw=1.0, label="mean")
+    ax.axhline(config.altitude, color="0.5", ls=":", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("altitude [m]")
+    ax.legend(fontsize=7)
+    written.append(save(fig, out / "flight_altitude.png"))
+    return written

@@ -1,0 +1,130 @@
+"""``herdsim fly``: fly a MuJoCo quadrotor swarm and write metrics, plots and a video.
+
+    herdsim fly --drones 50 --controller shepherding --seconds 120 --video results/fly/swarm.mp4
+
+Files in ``--out``: ``metrics.csv`` (one row per sample, written as the flight goes; named
+``metrics.csv.partial`` until the flight ends), ``summary.json``, ``trajectory.npz``, ``collisions.json``,
+``flight_topview.png``, ``flight_metrics.png``, ``flight_altitude.png``, and the mp4 if asked for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from herdsim.envs.io import ensure_writable_dir, write_json, write_npz
+
+CAMERAS = ("track", "top", "chase")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from herdsim.controllers.registry import CONTROLLERS
+    from herdsim.envs.flight import FLIGHTS
+
+    parser.add_argument("--drones", type=int, default=50, help="number of quadrotors (default: %(default)s)")
+    parser.add_argument("--controller", default="shepherding", choices=list(CONTROLLERS), help="swarm law")
+    parser.add_argument("--flight", default="mission", choices=FLIGHTS,
+                        help="'mission': take-off, climb, aggregate, track (paper Fig. 5); 'aggregate': hover start")
+    parser.add_argument("--seconds", type=float, default=120.0, help="flight duration in s (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="start positions and informed drones")
+    parser.add_argument("--out", default="results/fly", help="output folder (default: %(default)s)")
+    parser.add_argument("--video", default=None, help="write an mp4 here (rendering slows the run down)")
+    parser.add_argument("--fps", type=float, default=15.0, help="video frames per simulated second")
+    parser.add_argument("--width", type=int, default=640)
+    parser.add_argument("--height", type=int, default=480)
+    parser.add_argument("--camera", default="track", choices=CAMERAS,
+                        help="'track' follows the swarm; 'top' and 'chase' are the scene's cameras")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
+class CsvLog:
+    """Metric rows appended and flushed as they come, renamed from ``.partial`` once complete."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.partial = path.with_name(path.name + ".partial")
+        self._fh = open(self.partial, "w", newline="")  # noqa: SIM115 (closed in close())
+        self._writer: csv.DictWriter | None = None
+
+    def __call__(self, row: dict) -> None:
+        if self._writer is None:
+            self._writer = csv.DictWriter(self._fh, fieldnames=list(row))
+            self._writer.writeheader()
+        self._writer.writerow(row)
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+        os.replace(self.partial, self.path)
+
+
+def run(args: argparse.Namespace) -> int:
+    from herdsim.envs.flight import FlightMission, MissionConfig
+
+    out = ensure_writable_dir(args.out)
+    config = MissionConfig(n_drones=args.drones, controller=args.controller, flight=args.flight,
+                           seconds=args.seconds, seed=args.seed)
+    mission = FlightMission(config)  # compiles the scene: errors (assets, config) surface before any output
+    video = renderer = clock = None
+    if args.video:
+        from herdsim.envs.rendering import SwarmRenderer
+        from herdsim.envs.video import FrameClock, VideoWriter
+
+        video = VideoWriter(args.video, fps=args.fps)  # fails now if the path is not writable
+        renderer = SwarmRenderer(mission.swarm.model, args.width, args.height,
+                                 camera="top" if args.camera == "track" else args.camera)
+        clock = FrameClock(mission.swarm.control_dt, args.fps)
+
+    def grab(m: FlightMission, step: list[int] = [0]) -> None:  # noqa: B006 (a step counter)
+        step[0] += 1
+        if clock.due(step[0]):
+            camera = None
+            if args.camera == "track":
+                from herdsim.envs.rendering import tracking_camera
+
+                camera = tracking_camera(m.swarm.positions(), aspect=args.width / args.height)
+            video.append(renderer.render(m.swarm.data, camera=camera))
+
+    log_csv = CsvLog(out / "metrics.csv")
+    try:
+        with tqdm(total=round(config.seconds / mission.swarm.control_dt), unit="step",
+                  desc=f"{args.drones} drones, {args.controller}") as bar:
+            log = mission.run(progress=lambda k, total: bar.update(1), on_step=grab if video else None,
+                              on_record=log_csv)
+    except BaseException:
+        if video is not None:
+            video.abort()
+        raise
+    log_csv.close()
+    if video is not None:
+        video.close()
+        renderer.close()
+        log.summary["video"] = str(args.video)
+    write_json(out / "summary.json", {"config": _config_dict(config), "summary": log.summary})
+    write_json(out / "collisions.json", log.collisions)
+    write_npz(out / "trajectory.npz", times=np.array(log.times), positions=np.stack(log.positions))
+    if not args.no_plots:
+        from herdsim.scripts import figures
+
+        figures.draw_flight(out, log, config)
+    print(format_summary(log.summary))
+    return 0
+
+
+def _config_dict(config) -> dict:
+    from dataclasses import asdict
+
+    return asdict(config)
+
+
+def format_summary(summary: dict) -> str:
+    lines = ["| quantity | value |", "|---|---|"]
+    for key, value in summary.items():
+        text = f"{value:.3f}" if isinstance(value, float) else str(value)
+        lines.append(f"| {key} | {text} |")
+    return "\n".join(lines)
