@@ -9,6 +9,7 @@ uses the neighbours' ``â_j`` from the previous sub-step, as a real message exch
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,18 @@ def velocity_gain(degree: np.ndarray, params: NegotiationParams) -> np.ndarray:
     """``(n,)`` c2_i = α1 + c1 / (α1 γ_i); an isolated robot (γ_i = 0) gets α1 (its sum is empty anyway)."""
     safe = np.maximum(degree, 1)
     return np.where(degree > 0, params.alpha1 + params.c1 / (params.alpha1 * safe), params.alpha1)
+
+
+def stable_substeps(n: int, dt: float, params: NegotiationParams, safety: float = 0.7) -> int:
+    """Fewest sub-steps of a ``dt`` control step that keep the explicit protocol stable for any graph of n robots.
+
+    The fast eigenvalue of the frozen-graph protocol is about −(1 + c2 λ_max(L)) (SPEC §2.3), and a graph
+    Laplacian of n nodes has λ_max ≤ n, so h < 2 / (1 + c2_max n) is stable whatever the layout;
+    ``safety`` < 1 keeps a margin.
+    """
+    c2_max = params.alpha1 + params.c1 / params.alpha1
+    h_max = 2.0 / (1.0 + c2_max * n)
+    return max(1, math.ceil(dt / (safety * h_max) - 1e-9))
 
 
 def adjacency_matrix(graph: NeighbourGraph) -> csr_matrix:

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from herdsim.controllers.base import SwarmController, SwarmState, check_choice, check_range
-from herdsim.controllers.negotiation import NegotiationParams
+from herdsim.controllers.negotiation import NegotiationParams, stable_substeps
 from herdsim.controllers.registry import CONTROLLERS, make_controller
 from herdsim.controllers.shepherding import ShepherdingController, ShepherdingParams
 from herdsim.envs import metrics
@@ -35,6 +35,8 @@ from herdsim.envs.scenarios import Delayed, ToTarget, attachment_cloud, informed
 
 FLIGHTS = ("mission", "aggregate")
 PHASES = ("climb", "aggregate", "track")
+COLLISION_MARGIN = 0.5
+"""m: two drones close by at most this much in one control step (2 × 10 m/s × 0.02 s, rounded up)."""
 
 
 @dataclass(frozen=True)
@@ -121,8 +123,10 @@ class MissionConfig:
 def flight_controller(config: MissionConfig) -> SwarmController:
     """The swarm law for drones: saturated, and for the shepherding scheme with its initialisation phase."""
     if config.controller == "shepherding":
+        negotiation = NegotiationParams(init_time=30.0, init_tolerance=0.05)
+        substeps = stable_substeps(config.n_drones, config.physics.control_dt, negotiation)
         return ShepherdingController(ShepherdingParams(max_acceleration=config.max_acceleration),
-                                     NegotiationParams(substeps=10, init_time=30.0, init_tolerance=0.05))
+                                     replace(negotiation, substeps=substeps))
     controller = make_controller(config.controller)
     params = getattr(controller, "params", None)
     if params is not None and hasattr(params, "max_acceleration"):
@@ -255,6 +259,22 @@ class FlightMission:
         )
         return row
 
+    def collisions(self) -> np.ndarray:
+        """``(k, 2)`` drone pairs closer than the collision distance (3-D), i < j.
+
+        Uses the swarm law's own neighbour search when it has one: its planar distances, from the start of
+        the control step, pick candidates within a margin of what a drone can move in one step; candidates
+        are then checked in 3-D. A fresh k-d tree query otherwise.
+        """
+        p = self.swarm.positions()
+        graph = getattr(self.controller, "graph", None)
+        if graph is None or graph.n != len(p):
+            return metrics.collision_pairs(p, self.config.collision_distance)
+        close = (graph.distance < self.config.collision_distance + COLLISION_MARGIN) & (graph.i < graph.j)
+        i, j = graph.i[close], graph.j[close]
+        hit = np.linalg.norm(p[i] - p[j], axis=1) < self.config.collision_distance
+        return np.column_stack([i[hit], j[hit]])
+
     def crashed(self) -> np.ndarray:
         """``(n,)`` drones that fell: below half the altitude once the climb is over, or flipped."""
         if self.config.phase(self.time) == "climb":
@@ -292,8 +312,7 @@ class FlightMission:
             self.step()
             sim_wall += time.perf_counter() - start
             if cfg.phase(self.time) != "climb":
-                pairs = metrics.collision_pairs(self.swarm.positions(), cfg.collision_distance)
-                for i, j in map(tuple, pairs):
+                for i, j in map(tuple, self.collisions()):
                     if (i, j) not in seen:
                         seen.add((i, j))
                         log.collisions.append({"time": self.time, "pair": [int(i), int(j)]})
