@@ -18,7 +18,8 @@ def mission_log():
 def test_every_drone_reaches_and_holds_the_flight_altitude(mission_log):
     _, log = mission_log
     s = log.summary
-    assert 19.5 <= s["altitude_min_after_climb"] and s["altitude_max_after_climb"] <= 20.5
+    assert s["altitude_min_after_climb"] >= 19.5
+    assert s["altitude_max_after_climb"] <= 20.5
     assert s["crashed"] == 0
 
 
