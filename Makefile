@@ -20,7 +20,7 @@ system-deps:
 	@if ! ldconfig -p | grep -q libOSMesa || ! ldconfig -p | grep -q libEGL_mesa; then \
 	  if [ "$$(id -u)" = 0 ]; then \
 	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q \
-	      libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6 ffmpeg; \
+	      libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6; \
 	  else echo "install libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6 (sudo apt-get install ...)"; fi; \
 	fi
 
