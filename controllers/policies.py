@@ -1,0 +1,196 @@
+"""One batched interface for scripted and learned policies: ``(n, obs_dim)`` observations in,
+``(n, act_dim)`` actions out (STYLE §12).
+
+    policy = ShepherdingPolicy()
+    policy.reset(view)                 # once per episode (view: the env's SwarmView; may be None)
+    actions = policy(obs, view)        # every step; obs (n, obs_dim) float32 -> actions (n, 2)
+
+A learned policy is any object with this call shape. What each scripted policy reads:
+
+- :class:`ShepherdingPolicy`: the local observation only (layout in
+  :mod:`herdsim.controllers.observation_layout`): sector neighbours, the negotiated centre offsets and â,
+  the herding flag. It reproduces :class:`~herdsim.controllers.shepherding.ShepherdingController` exactly.
+- :class:`ControllerPolicy` (Olfati-Saber, the [11] reconstruction): the full state in the env's
+  :class:`SwarmView`, because those laws sum over *all* metric neighbours within their range (not only
+  the m line-of-sight ones the observation holds), and Olfati's Algorithm 2 knows the reference.
+- :class:`RandomPolicy`: nothing (uniform actions in the action box).
+
+Outputs are the laws' raw accelerations (swarm units, m/s²); the env clips them to its action box.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from herdsim.controllers.base import Reference, SwarmController, SwarmState
+from herdsim.controllers.earlier_law import EarlierLawController
+from herdsim.controllers.observation_layout import ObservationLayout
+from herdsim.controllers.olfati import OlfatiController, OlfatiParams
+from herdsim.controllers.shepherding import ShepherdingParams, alignment_weight, pair_force, saturate
+
+
+@dataclass(frozen=True, eq=False)
+class SwarmView:
+    """The full swarm state an env exposes to state-based scripted policies (swarm units).
+
+    Attributes:
+        positions: ``(n, 2)`` horizontal positions, m.
+        velocities: ``(n, 2)`` horizontal velocities, m/s.
+        alive: ``(n,)`` bool, drones still in the episode.
+        time: s since the episode start.
+        dt: control period, s.
+        informed: ``(n,)`` bool, drones that know ``reference``.
+        reference: the episode's reference, or None.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    alive: np.ndarray
+    time: float
+    dt: float
+    informed: np.ndarray
+    reference: Reference | None = None
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Batched policy: all agents' observations in, all agents' actions out."""
+
+    name: str
+
+    def reset(self, view: SwarmView | None = None) -> None:
+        """Start an episode (scripted policies with memory use ``view``; others ignore it)."""
+        ...
+
+    def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
+        """``(n, obs_dim)`` observations → ``(n, act_dim)`` actions."""
+        ...
+
+
+def _require_view(view: SwarmView | None, who: str) -> SwarmView:
+    if view is None:
+        raise ValueError(f"{who} reads the full swarm state: call it as policy(obs, view) with the env's "
+                         "SwarmView (core.view())")
+    return view
+
+
+class ShepherdingPolicy:
+    """The shepherding law (eq. 12) computed from each drone's local observation alone.
+
+    Per drone, with the sector neighbours k (present only), r_k = ‖rel_pos_k‖:
+
+        u = Σ_k F(r_k)/r_k · rel_pos_k                  (f_inter, eq. 13)
+          + κ3 ς (p̂ − p) + κ4 (v̂ − v) + â              (f_herd, eq. 14)
+          + Σ_k ã(r_k) · rel_vel_k                     (f_align, eq. 15: −ã (v_i − v_j))
+
+    Args:
+        params: law parameters (use the env's r_s and m: ``ShepherdingParams(r_s=config.sensing_range)``).
+        layout: the observation layout (default: m = ``params.n_sectors``).
+    """
+
+    name = "shepherding"
+
+    def __init__(
+        self, params: ShepherdingParams | None = None, layout: ObservationLayout | None = None
+    ) -> None:
+        self.params = params or ShepherdingParams()
+        self.layout = layout or ObservationLayout(self.params.n_sectors)
+        if self.layout.n_sectors != self.params.n_sectors:
+            raise ValueError(f"the layout has {self.layout.n_sectors} sectors but the law uses "
+                             f"n_sectors = {self.params.n_sectors}")
+
+    def reset(self, view: SwarmView | None = None) -> None:
+        """Stateless: the negotiation runs in the env, as each drone's communication layer."""
+
+    def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
+        """``(n, obs_dim)`` → ``(n, 2)`` float32 accelerations, m/s²."""
+        get, p = self.layout.get, self.params
+        obs = np.asarray(obs, dtype=np.float64)
+        rel_pos, rel_vel = get(obs, "sector_rel_pos"), get(obs, "sector_rel_vel")  # (n, m, 2)
+        present = get(obs, "sector_present") > 0.5  # (n, m)
+        r = np.maximum(np.sqrt(np.einsum("nmd,nmd->nm", rel_pos, rel_pos)), 1e-9)
+        attract = np.where(present, pair_force(r, p) / r, 0.0)
+        align = np.where(present, alignment_weight(r, p), 0.0)
+        f_inter = np.einsum("nm,nmd->nd", attract, rel_pos)
+        f_align = np.einsum("nm,nmd->nd", align, rel_vel)
+        herding = get(obs, "herding")  # (n, 1)
+        f_herd = (p.kappa3 * herding * get(obs, "centre_offset") + p.kappa4 * get(obs, "centre_velocity")
+                  + get(obs, "centre_acceleration"))
+        return saturate(f_inter + f_herd + f_align, p.max_acceleration).astype(np.float32)
+
+
+class ControllerPolicy:
+    """A shared-call-shape swarm law (Olfati-Saber, the [11] reconstruction) run on the env's full state.
+
+    Only the live drones are passed to the law, so it must keep no per-drone memory between calls (true
+    of Olfati-Saber and [11]; the shepherding law's negotiation memory is why it is read from the
+    observation instead). Dead drones get zero actions.
+
+    Args:
+        controller: the law; its ``name`` becomes the policy's.
+    """
+
+    def __init__(self, controller: SwarmController) -> None:
+        self.controller = controller
+        self.name = controller.name
+
+    def reset(self, view: SwarmView | None = None) -> None:
+        view = _require_view(view, f"ControllerPolicy({self.name})")
+        live = view.alive
+        state = SwarmState(view.positions[live], view.velocities[live], view.time)
+        reference = view.reference
+        self.controller.reset(state, informed=view.informed[live] if reference else None, reference=reference)
+
+    def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
+        """The law's ``(n, 2)`` float32 accelerations at the view's state (zeros for dead drones)."""
+        view = _require_view(view, f"ControllerPolicy({self.name})")
+        live = view.alive
+        u = np.zeros(view.positions.shape)
+        if live.sum() >= 2:
+            state = SwarmState(view.positions[live], view.velocities[live], view.time)
+            u[live] = self.controller(state, view.dt)
+        return u.astype(np.float32)
+
+
+class RandomPolicy:
+    """Uniform random actions in the box ``[low, high]`` (per drone), from an injected generator.
+
+    Args:
+        low, high: ``(act_dim,)`` bounds.
+        n: number of drones.
+        rng: the generator.
+    """
+
+    name = "random"
+
+    def __init__(self, low: np.ndarray, high: np.ndarray, n: int, rng: np.random.Generator) -> None:
+        self.low, self.high = np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)
+        self.n, self.rng = n, rng
+
+    def reset(self, view: SwarmView | None = None) -> None:
+        """Stateless."""
+
+    def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
+        return self.rng.uniform(self.low, self.high, (self.n, self.low.shape[0])).astype(np.float32)
+
+
+def OlfatiPolicy(params: OlfatiParams | None = None) -> ControllerPolicy:
+    """Olfati-Saber flocking (Algorithm 1 by default) as a full-state policy."""
+    return ControllerPolicy(OlfatiController(params))
+
+
+def EarlierLawPolicy() -> ControllerPolicy:
+    """The reconstructed law of [11] (label "[11]-reconstructed") as a full-state policy."""
+    return ControllerPolicy(EarlierLawController())
+
+
+SCRIPTED_POLICIES: dict[str, Callable[[], Policy]] = {
+    "shepherding": ShepherdingPolicy,
+    "olfati": OlfatiPolicy,
+    "earlier_law": EarlierLawPolicy,
+}
+"""Scripted policies by name (each takes no arguments; the random policy needs the action box)."""

@@ -1,0 +1,341 @@
+"""Physics backends of the RL environments: one small protocol, a point-mass and a MuJoCo adapter.
+
+A backend owns the simulator and nothing else: it resets drones to positions, applies one control step
+of commands and reports positions, velocities and crashes. Observations, rewards and the negotiation
+layer live above it (:mod:`herdsim.envs.swarm_env`). Units are world SI units; arrays are ``(n, 3)``.
+
+    backend = PointMassBackend(n=10, control_dt=0.02)
+    backend.reset(positions, rng)                       # (n, 3) m
+    backend.apply(actions, "acceleration", z_ref)       # (n, 2) m/s², (n,) m
+    backend.positions(), backend.velocities()           # (n, 3) copies
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from herdsim.controllers.base import check_range
+from herdsim.controllers.converter import GRAVITY
+from herdsim.envs.pointmass import PointMassSwarm
+
+ACTION_TYPES = ("acceleration", "attitude", "rotor_thrust")
+"""Every action type an env can expose (a backend supports a subset, see ``Backend.action_types``)."""
+
+
+class Backend(Protocol):
+    """What the env core needs from a simulator."""
+
+    name: str
+    n: int
+    control_dt: float
+    """Seconds per control step."""
+    action_types: tuple[str, ...]
+    ground: float | None
+    """z of a landed drone (m), or None where drones cannot land (they start airborne)."""
+
+    def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
+        """Place the drones at ``(n, 3)`` positions (m), at rest."""
+        ...
+
+    def positions(self) -> np.ndarray:
+        """``(n, 3)`` positions in m (a new array)."""
+        ...
+
+    def velocities(self) -> np.ndarray:
+        """``(n, 3)`` velocities in m/s (a new array)."""
+        ...
+
+    def action_bounds(self, action_type: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` float32 per-drone bounds of ``action_type``."""
+        ...
+
+    def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> None:
+        """Advance one control step under ``(n, k)`` commands; ``z_ref`` ``(n,)`` m is the altitude
+        reference of the acceleration action's altitude loop."""
+        ...
+
+    def crashed(self) -> np.ndarray:
+        """``(n,)`` bool, drones that crashed (ground impact, flipped, non-finite state)."""
+        ...
+
+    def freeze(self, mask: np.ndarray) -> None:
+        """Take the drones in the ``(n,)`` bool mask out of the flight for good (they stop moving)."""
+        ...
+
+    def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None
+               ) -> np.ndarray:
+        """``(height, width, 3)`` uint8 RGB frame of the current state."""
+        ...
+
+    def close(self) -> None:
+        """Release simulator and renderer resources."""
+        ...
+
+
+class PointMassBackend:
+    """The paper's double integrators (eq. 1) in the horizontal plane, each held at its altitude reference.
+
+    Action ``acceleration``: ``(n, 2)`` m/s² within ±``max_acceleration``. The altitude loop is ideal
+    (z = z_ref after every step) and the vertical velocity is 0.
+
+    Args:
+        n: number of drones.
+        control_dt: integration and control step, s.
+        max_acceleration: bound of each acceleration component, m/s².
+    """
+
+    name = "pointmass"
+    action_types = ("acceleration",)
+    ground = None
+
+    def __init__(self, n: int, control_dt: float, max_acceleration: float = 4.0) -> None:
+        check_range("PointMassBackend", "n", n, 2)
+        check_range("PointMassBackend", "control_dt", control_dt, 0.0, low_open=True)
+        check_range("PointMassBackend", "max_acceleration", max_acceleration, 0.0, low_open=True)
+        self.n, self.control_dt, self.max_acceleration = int(n), float(control_dt), float(max_acceleration)
+        self._swarm: PointMassSwarm | None = None
+        self._z = np.zeros(self.n)
+        self._frozen = np.zeros(self.n, dtype=bool)
+
+    def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
+        positions = np.asarray(positions, dtype=float)
+        if positions.shape != (self.n, 3):
+            raise ValueError(f"positions must have shape ({self.n}, 3); got {positions.shape}")
+        self._swarm = PointMassSwarm(positions[:, :2], dt=self.control_dt)
+        self._z = positions[:, 2].copy()
+        self._frozen = np.zeros(self.n, dtype=bool)
+
+    def _live(self) -> PointMassSwarm:
+        if self._swarm is None:
+            raise RuntimeError("PointMassBackend used before reset()")
+        return self._swarm
+
+    def positions(self) -> np.ndarray:
+        return np.column_stack([self._live().positions, self._z])
+
+    def velocities(self) -> np.ndarray:
+        return np.column_stack([self._live().velocities, np.zeros(self.n)])
+
+    def action_bounds(self, action_type: str) -> tuple[np.ndarray, np.ndarray]:
+        if action_type != "acceleration":
+            raise ValueError(f"the point-mass backend has only action_type 'acceleration', "
+                             f"not {action_type!r}")
+        high = np.full(2, self.max_acceleration, dtype=np.float32)
+        return -high, high
+
+    def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> None:
+        swarm = self._live()
+        swarm.step(np.where(self._frozen[:, None], 0.0, action))
+        self._z = np.where(self._frozen, self._z, z_ref)
+
+    def crashed(self) -> np.ndarray:
+        swarm = self._live()
+        return ~(np.isfinite(swarm.positions).all(axis=1) & np.isfinite(swarm.velocities).all(axis=1))
+
+    def freeze(self, mask: np.ndarray) -> None:
+        self._frozen |= mask
+        self._live().velocities[mask] = 0.0
+
+    def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None
+               ) -> np.ndarray:
+        return top_down_image(self._live().positions, ~self._frozen, herding, target, width, height)
+
+    def close(self) -> None:
+        self._swarm = None
+
+
+class MuJoCoBackend:
+    """Full quadrotors in MuJoCo (:class:`herdsim.envs.quadrotor.QuadrotorSwarm`), one control step per call.
+
+    Actions (per drone, float32 bounds from the vehicle):
+
+    - ``acceleration`` ``(2,)``: horizontal acceleration, m/s², ±``max_acceleration``; flown through the
+      converter (acceleration → attitude and thrust) and the attitude controller, with the altitude PD on
+      ``z_ref``: the flight stack of the scripted controllers and ``herdsim fly``.
+    - ``attitude`` ``(4,)``: roll, pitch in ±``max_tilt`` rad, yaw in ±π rad (Z-Y-X), collective thrust in
+      [0, 4 · max rotor thrust] N.
+    - ``rotor_thrust`` ``(4,)``: the four rotor thrust commands in [0, max rotor thrust] N (rotors 0–3:
+      front-right, front-left, rear-left, rear-right).
+
+    A drone crashes when its state is not finite, it is upside down, or it comes back below
+    ``CRASH_HEIGHT`` above the floor after having flown. Terminated drones hold where they are: the
+    acceleration action hovers them in place, the others give them level hover thrust (QuadrotorSwarm
+    has no per-drone motor cut-off).
+
+    Args:
+        n: number of drones.
+        control_dt: control step, s (an integer multiple of the physics step).
+        max_acceleration: bound of each acceleration component, m/s².
+        flight: physics and low-level control (``n_drones`` and ``control_dt`` are overridden).
+    """
+
+    name = "mujoco"
+    action_types = ACTION_TYPES
+    CRASH_HEIGHT = 0.3
+    """m above the resting height: a drone that has flown and sinks below this has hit the ground."""
+    AIRBORNE_HEIGHT = 1.0
+    """m above the resting height at which a drone counts as having flown."""
+
+    def __init__(
+        self, n: int, control_dt: float, max_acceleration: float = 4.0, flight: object = None
+    ) -> None:
+        from dataclasses import replace
+
+        from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm
+
+        check_range("MuJoCoBackend", "n", n, 2)
+        check_range("MuJoCoBackend", "max_acceleration", max_acceleration, 0.0, low_open=True)
+        if flight is not None and not isinstance(flight, FlightConfig):
+            raise ValueError(f"flight must be a herdsim.envs.quadrotor.FlightConfig, "
+                             f"got {type(flight).__name__}")
+        config = replace(flight or FlightConfig(), n_drones=int(n), control_dt=float(control_dt))
+        self.swarm = QuadrotorSwarm(config)
+        self.n, self.control_dt, self.max_acceleration = int(n), float(control_dt), float(max_acceleration)
+        self.ground = self.swarm.rest_height
+        self._frozen = np.zeros(self.n, dtype=bool)
+        self._airborne = np.zeros(self.n, dtype=bool)
+        self._hold = np.zeros(self.n)
+        self._renderer = None
+
+    def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
+        positions = np.asarray(positions, dtype=float)
+        if positions.shape != (self.n, 3):
+            raise ValueError(f"positions must have shape ({self.n}, 3); got {positions.shape}")
+        airborne = bool(positions[:, 2].min() > self.ground + self.AIRBORNE_HEIGHT)
+        self.swarm.reset(positions, yaw=0.0, airborne=airborne)
+        self._frozen = np.zeros(self.n, dtype=bool)
+        self._airborne = np.full(self.n, airborne)
+        self._hold = self.swarm.positions()[:, 2]
+
+    def positions(self) -> np.ndarray:
+        return self.swarm.positions()
+
+    def velocities(self) -> np.ndarray:
+        return self.swarm.velocities()
+
+    def action_bounds(self, action_type: str) -> tuple[np.ndarray, np.ndarray]:
+        swarm = self.swarm
+        if action_type == "acceleration":
+            high = np.full(2, self.max_acceleration)
+            return (-high).astype(np.float32), high.astype(np.float32)
+        if action_type == "attitude":
+            tilt = swarm.config.max_tilt
+            low = np.array([-tilt, -tilt, -np.pi, 0.0])
+            high = np.array([tilt, tilt, np.pi, 4.0 * swarm.max_rotor_thrust])
+            return low.astype(np.float32), high.astype(np.float32)
+        if action_type == "rotor_thrust":
+            return np.zeros(4, np.float32), np.full(4, swarm.max_rotor_thrust, dtype=np.float32)
+        raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
+
+    def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> None:
+        swarm, frozen = self.swarm, self._frozen
+        if action_type == "acceleration":
+            acc = np.where(frozen[:, None], 0.0, action)
+            swarm.step_acceleration(acc, np.where(frozen, self._hold, z_ref))
+        elif action_type == "attitude":
+            attitude = np.where(frozen[:, None], 0.0, action[:, :3])
+            swarm.step_attitude(attitude, np.where(frozen, swarm.mass * GRAVITY, action[:, 3]))
+        elif action_type == "rotor_thrust":
+            swarm.step_rotor_thrusts(np.where(frozen[:, None], swarm.hover_rotor_thrust, action))
+        else:
+            raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
+        self._airborne |= swarm.positions()[:, 2] > self.ground + self.AIRBORNE_HEIGHT
+
+    def crashed(self) -> np.ndarray:
+        p, v = self.swarm.positions(), self.swarm.velocities()
+        finite = np.isfinite(p).all(axis=1) & np.isfinite(v).all(axis=1)
+        upside_down = self.swarm.rotation_matrices()[:, 2, 2] < 0.0
+        grounded = self._airborne & (p[:, 2] < self.ground + self.CRASH_HEIGHT)
+        return ~finite | upside_down | grounded
+
+    def freeze(self, mask: np.ndarray) -> None:
+        self._hold = np.where(mask & ~self._frozen, self.swarm.positions()[:, 2], self._hold)
+        self._frozen |= mask
+
+    def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None
+               ) -> np.ndarray:
+        from herdsim.envs.rendering import SwarmRenderer
+
+        if self._renderer is None or (self._renderer.width, self._renderer.height) != (width, height):
+            if self._renderer is not None:
+                self._renderer.close()
+            self._renderer = SwarmRenderer(self.swarm.model, width, height)
+        p = self.swarm.positions()
+        shown = p[~self._frozen] if (~self._frozen).any() else p
+        return self._renderer.render(self.swarm.data, self._renderer.tracking_camera(shown))
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+COLOURS = {
+    "background": (250, 250, 250), "grid": (225, 225, 225), "herded": (40, 90, 200),
+    "herding": (235, 130, 20), "lost": (160, 160, 160), "target": (200, 30, 30),
+}
+
+
+def top_down_image(
+    positions: np.ndarray, alive: np.ndarray, herding: np.ndarray | None, target: np.ndarray | None,
+    width: int, height: int, body_radius: float = 0.75, min_extent: float = 30.0,
+) -> np.ndarray:
+    """A top-down picture of a planar swarm, drawn with numpy (no GL, no loop over drones).
+
+    The view follows the live drones (their bounding box plus a margin, at least ``min_extent`` m wide);
+    grid lines every 10 m; herding drones orange, herded blue, lost grey, the target a red cross.
+
+    Args:
+        positions: ``(n, 2)`` horizontal positions, m.
+        alive: ``(n,)`` bool.
+        herding: optional ``(n,)`` bool role flags ς.
+        target: optional ``(2,)`` target centre, m.
+        width, height: image size in pixels.
+        body_radius: drawn drone radius, m (at least 2 pixels).
+        min_extent: smallest shown width of the world, m.
+
+    Returns:
+        ``(height, width, 3)`` uint8 RGB.
+    """
+    image = np.empty((height, width, 3), dtype=np.uint8)
+    image[:] = COLOURS["background"]
+    shown = positions[alive] if alive.any() else positions
+    shown = shown[np.isfinite(shown).all(axis=1)]
+    if shown.size == 0:
+        return image
+    low, high = shown.min(axis=0), shown.max(axis=0)
+    centre = 0.5 * (low + high)
+    extent = max(min_extent, 1.2 * float(np.max(high - low)) + 4.0 * body_radius)
+    px_per_m = min(width, height) / extent
+
+    def to_pixel(xy: np.ndarray) -> np.ndarray:  # (k, 2) m -> (k, 2) int (column, row), y up
+        col = (xy[:, 0] - centre[0]) * px_per_m + 0.5 * width
+        row = 0.5 * height - (xy[:, 1] - centre[1]) * px_per_m
+        return np.stack([col, row], axis=1).round().astype(np.int64)
+
+    xs = centre[0] + (np.arange(width) + 0.5 - 0.5 * width) / px_per_m  # world x of each pixel column
+    ys = centre[1] - (np.arange(height) + 0.5 - 0.5 * height) / px_per_m  # world y of each pixel row
+    image[:, np.flatnonzero(np.diff(np.floor(xs / 10.0)))] = COLOURS["grid"]
+    image[np.flatnonzero(np.diff(np.floor(ys / 10.0)))] = COLOURS["grid"]
+    colour = np.tile(np.array(COLOURS["herded"], dtype=np.uint8), (positions.shape[0], 1))
+    if herding is not None:
+        colour[herding] = COLOURS["herding"]
+    colour[~alive] = COLOURS["lost"]
+    radius = max(2, round(body_radius * px_per_m))
+    dy, dx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+    disc = np.stack([dx[dx**2 + dy**2 <= radius**2], dy[dx**2 + dy**2 <= radius**2]], axis=1)  # (k, 2)
+    finite = np.isfinite(positions).all(axis=1)
+    pixels = to_pixel(positions[finite])[:, None, :] + disc[None]  # (n, k, 2)
+    col, row = pixels[..., 0], pixels[..., 1]
+    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    drone = np.broadcast_to(np.arange(int(finite.sum()))[:, None], inside.shape)
+    image[row[inside], col[inside]] = colour[finite][drone[inside]]
+    if target is not None and np.isfinite(target).all():
+        c, r = to_pixel(np.asarray(target, dtype=float)[None])[0]
+        arm = np.arange(-2 * radius, 2 * radius + 1)
+        for rr, cc in ((r + arm, c + arm), (r - arm, c + arm)):  # the two strokes of the cross
+            keep = (rr >= 0) & (rr < height) & (cc >= 0) & (cc < width)
+            image[rr[keep], cc[keep]] = COLOURS["target"]
+    return image

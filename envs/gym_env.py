@@ -1,0 +1,102 @@
+"""A Gymnasium environment that flies the whole swarm with stacked actions (centralised baselines).
+
+    from herdsim.envs.gym_env import register_envs
+    register_envs()
+    env = gymnasium.make("herdsim/Aggregate-v0", n_drones=10)           # point mass by default
+    env = gymnasium.make("herdsim/Track-v0", backend="mujoco", n_drones=10)
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from herdsim.envs.pettingzoo_env import VERSION
+from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig
+from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
+
+ENV_IDS = {"aggregate": f"herdsim/Aggregate-v{VERSION}", "track": f"herdsim/Track-v{VERSION}",
+           "mission": f"herdsim/Mission-v{VERSION}"}
+"""Registered Gymnasium ids by task."""
+
+
+class HerdGymEnv(gymnasium.Env):
+    """Drone swarm (Sun, Gu & Lü 2024) controlled as one agent. Version 0.
+
+    The same core, spaces and terms as :class:`~herdsim.envs.pettingzoo_env.HerdParallelEnv`, stacked:
+
+    **Action**: float32 Box ``(n, act_dim)``, one row per drone (the per-drone action of the parallel env;
+    ``acceleration``: (ax, ay) m/s² in ±``max_acceleration``).
+
+    **Observation**: float32 Box ``(n, obs_dim)``, one row per drone in the layout of
+    :class:`~herdsim.controllers.observation_layout.ObservationLayout`; rows of lost drones are zero.
+
+    **Reward**: the mean over the drones that acted of the per-drone reward; ``info["reward_terms"]``
+    holds the same mean of each named term (they sum to the reward).
+
+    **Episode end**: ``terminated`` as soon as any drone terminates (crash, collision, leaving the arena;
+    ``info["termination_causes"]`` counts them), since a centralised controller answers for the whole
+    swarm; ``truncated`` at ``episode_seconds``. ``info["metrics"]`` on the last step.
+
+    **Arguments**: the fields of :class:`~herdsim.envs.swarm_env.SwarmEnvConfig`, or ``config=``.
+
+    **Version history**: v0 — first release.
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, config: SwarmEnvConfig | None = None, **kwargs: Any) -> None:
+        self.config = SwarmEnvConfig.from_kwargs(config, **kwargs)
+        self.core = SwarmCore(self.config)
+        self.render_mode = self.config.render_mode
+        self.metadata = {**type(self).metadata, "render_fps": self.config.control_rate_hz}
+        n = self.core.n
+        self.observation_space = spaces.Box(np.tile(self.core.obs_low, (n, 1)),
+                                            np.tile(self.core.obs_high, (n, 1)), dtype=np.float32)
+        self.action_space = spaces.Box(np.tile(self.core.action_low, (n, 1)),
+                                       np.tile(self.core.action_high, (n, 1)), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        if seed is None and self._np_random is None and self.config.seed is not None:
+            seed = self.config.seed
+        super().reset(seed=seed)
+        return self.core.reset(self.np_random)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        result = self.core.step(action)
+        acted = result.acted
+        count = max(int(acted.sum()), 1)
+        info: dict[str, Any] = {
+            "reward_terms": {name: float(result.terms[name][acted].sum() / count) for name in REWARD_TERMS},
+            "termination_causes": {c: int(result.causes[c].sum()) for c in TERMINATION_CAUSES},
+            **result.info,
+        }
+        reward = float(result.reward[acted].sum() / count)
+        return result.obs, reward, bool(result.terminated.any()), bool(result.truncated), info
+
+    def state(self) -> np.ndarray:
+        """Global state (the same as the parallel env's ``state()``)."""
+        return self.core.state()
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        return self.core.render()
+
+    def close(self) -> None:
+        self.core.close()
+
+
+def register_envs() -> None:
+    """Register ``herdsim/Aggregate-v0``, ``herdsim/Track-v0`` and ``herdsim/Mission-v0`` (idempotent).
+
+    Each defaults to the point-mass backend; pass ``backend="mujoco"`` (or any config field) to
+    ``gymnasium.make``.
+    """
+    for task, env_id in ENV_IDS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point="herdsim.envs.gym_env:HerdGymEnv",
+                               kwargs={"task": task})

@@ -1,0 +1,187 @@
+"""PettingZoo environments of the drone swarm: a native ``ParallelEnv`` and its AEC form.
+
+    from herdsim.envs.pettingzoo_env import parallel_env, env
+    penv = parallel_env(backend="pointmass", n_drones=10, task="aggregate")
+    obs, infos = penv.reset(seed=0)
+    obs, rewards, terminations, truncations, infos = penv.step({a: penv.action_space(a).sample()
+                                                                 for a in penv.agents})
+    aec = env(n_drones=10)          # AEC, through pettingzoo.utils.conversions.parallel_to_aec
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig
+from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
+
+VERSION = 0
+"""Env version (the ``-v0`` of the Gymnasium ids); bump on any change to spaces, dynamics or rewards."""
+
+
+class HerdParallelEnv(ParallelEnv):
+    """Drone swarm (Sun, Gu & Lü 2024), every drone an agent acting simultaneously. Version 0.
+
+    **Agents**: ``drone_0`` … ``drone_{n-1}``. A terminated drone gets its last observation, reward and
+    ``terminations[agent] = True`` from the step that ends it, is then gone from ``agents`` and never
+    returns; its drone leaves every neighbour graph and the negotiation, and is frozen (point mass: at
+    rest; MuJoCo: held where it is).
+
+    **Action** (float32 Box per drone; values outside the box are clipped; ``action_type``):
+
+    ============== ======== ============================================================================
+    action_type    shape    meaning and bounds
+    ============== ======== ============================================================================
+    acceleration   (2,)     desired horizontal acceleration (ax, ay), m/s², each in ±max_acceleration
+                            (default 4): the swarm law's output, integrated (point mass) or flown through
+                            the acceleration → attitude/thrust converter, the attitude controller and the
+                            altitude hold on the task's altitude reference (MuJoCo), as the scripted
+                            controllers and ``herdsim fly`` are
+    attitude       (4,)     MuJoCo only: roll, pitch in ±max_tilt (30°), yaw in ±π (rad, Z-Y-X) and the
+                            collective thrust in [0, 4 · max rotor thrust] N
+    rotor_thrust   (4,)     MuJoCo only: rotor thrusts in [0, max rotor thrust] N (rotors front-right,
+                            front-left, rear-left, rear-right)
+    ============== ======== ============================================================================
+
+    **Observation** (float32 ``(41,)`` for m = 6 sectors, the same on both backends, swarm units; named
+    slices in :class:`~herdsim.controllers.observation_layout.ObservationLayout`, e.g.
+    ``layout.get(obs, "sector_rel_pos")``):
+
+    ====================== ========= ====================================================================
+    field                  slice     content
+    ====================== ========= ====================================================================
+    velocity               [0:3]     own velocity (vx, vy, vz), m/s (vz = 0 on the point mass)
+    altitude_error         [3:4]     z − z_ref, m (0 on the point mass)
+    centre_offset          [4:6]     p̂ − p: the negotiated virtual centre relative to the drone, m
+    centre_velocity        [6:8]     v̂ − v, m/s
+    centre_acceleration    [8:10]    â, the negotiated centre acceleration, m/s²
+    sector_rel_pos         [10:22]   per sector k (bearing in [k·60°, (k+1)·60°) from +x): the nearest
+                                     neighbour's p_j − p_i, m (0 if none)
+    sector_rel_vel         [22:34]   its v_j − v_i, m/s
+    sector_present         [34:40]   1 where the sector holds a neighbour
+    herding                [40:41]   the role flag ς (1: a boundary drone, fewer than m sectors occupied)
+    ====================== ========= ====================================================================
+
+    The env runs the negotiation protocol (:class:`~herdsim.controllers.negotiation.Negotiator`) as each
+    drone's communication layer over the metric graph within ``sensing_range``. Non-flag entries are
+    clipped to ±1e6. ``state()`` (``state_space``) is a global state for centralised critics.
+
+    **Reward**: the sum of the named terms of :mod:`herdsim.envs.tasks` — cohesion, separation,
+    uniformity, alignment, effort, connectivity (team), altitude, termination — each reported in
+    ``infos[agent]["reward_terms"]``; every term is a weight (``rewards``) times a value in [−1, 0].
+
+    **Tasks** (``task``): ``aggregate`` (one integrated, uniform, stable swarm), ``track`` (follow a
+    straight-then-circle reference known to 1/5 of the drones), ``mission`` (MuJoCo: take-off and climb
+    in batches, then aggregate, then fly to a target at 2 m/s; point mass: aggregate, then fly).
+
+    **Episode end**: a drone terminates on a crash (non-finite state; MuJoCo: upside down, or back near
+    the floor after having flown), a collision (two drones within ``termination.collision_distance`` in
+    3-D) or on leaving the arena (``termination.arena_radius``, ``termination.ceiling``);
+    ``infos[agent]["termination_cause"]`` says which. All live drones are truncated after
+    ``episode_seconds`` (default: the task's, 30 / 60 / 60–90 s). The swarm metrics
+    (:func:`herdsim.envs.metrics.snapshot` of the live drones, undefined ones left out, plus ``alive``)
+    are in ``infos[agent]["metrics"]`` on the last step (and every ``metrics_every`` steps if set).
+
+    **Arguments**: the fields of :class:`~herdsim.envs.swarm_env.SwarmEnvConfig` as keywords — backend,
+    n_drones, task, scenario, action_type, control_rate_hz, episode_seconds, seed, render_mode,
+    render_size, max_acceleration, altitude, sensing_range, n_sectors, scale, negotiation, rewards,
+    termination, metrics_every, flight — or ``config=SwarmEnvConfig(...)`` (keywords override it).
+    Invalid values raise ``ValueError`` naming the field. ``render()`` returns an RGB array with
+    ``render_mode="rgb_array"`` (MuJoCo: the renderer of ``herdsim fly``; point mass: a top-down image).
+
+    **Version history**: v0 — first release.
+    """
+
+    metadata: ClassVar[dict] = {"name": "herdsim_swarm_v0", "render_modes": ["rgb_array"],
+                                "is_parallelizable": True, "render_fps": 25}
+
+    def __init__(self, config: SwarmEnvConfig | None = None, **kwargs: Any) -> None:
+        self.config = SwarmEnvConfig.from_kwargs(config, **kwargs)
+        self.core = SwarmCore(self.config)
+        self.render_mode = self.config.render_mode
+        self.metadata = {**type(self).metadata, "render_fps": self.config.control_rate_hz}
+        self.possible_agents = [f"drone_{i}" for i in range(self.config.n_drones)]
+        self.agents: list[str] = []
+        self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
+        self._rng: np.random.Generator | None = None
+        low, high = self.core.state_bounds()
+        self.state_space = spaces.Box(low, high, dtype=np.float32)
+
+    @functools.cache  # noqa: B019 - parallel_api_test asserts the same object comes back per agent
+    def observation_space(self, agent: str) -> spaces.Box:
+        return spaces.Box(self.core.obs_low, self.core.obs_high, dtype=np.float32)
+
+    @functools.cache  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Box:
+        return spaces.Box(self.core.action_low, self.core.action_high, dtype=np.float32)
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        elif self._rng is None:
+            self._rng = np.random.default_rng(self.config.seed)
+        obs, info = self.core.reset(self._rng)
+        self.agents = self.possible_agents[:]
+        shared = dict(info)
+        return ({a: obs[i] for i, a in enumerate(self.agents)},
+                {a: {**shared} for a in self.agents})
+
+    def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
+        """Step all live drones at once; a live drone missing from ``actions`` gets the zero action."""
+        if not self.agents:
+            raise RuntimeError("step() called on an ended episode: call reset() first")
+        core = self.core
+        stacked = np.zeros((core.n, core.act_dim))
+        if actions:
+            unknown = set(actions) - set(self._index)
+            if unknown:
+                raise ValueError(f"actions for unknown agents {sorted(unknown)}; agents are drone_0 … "
+                                 f"drone_{core.n - 1}")
+            index = [self._index[a] for a in actions]
+            stacked[index] = np.asarray(list(actions.values()), dtype=float).reshape(len(index), core.act_dim)
+        result = core.step(stacked)
+        acting = self.agents
+        idx = np.fromiter((self._index[a] for a in acting), dtype=np.int64, count=len(acting))
+        terminated = result.terminated[idx].tolist()
+        truncated = result.truncated
+        rows = np.stack([result.terms[name][idx] for name in REWARD_TERMS], axis=1).tolist()
+        infos = {a: {"reward_terms": dict(zip(REWARD_TERMS, row, strict=True))}
+                 for a, row in zip(acting, rows, strict=True)}
+        for k in np.flatnonzero(result.terminated[idx]):
+            cause = next(c for c in TERMINATION_CAUSES if result.causes[c][idx[k]])
+            infos[acting[k]]["termination_cause"] = cause
+        if result.info:
+            for info in infos.values():
+                info.update(result.info)
+        obs = dict(zip(acting, result.obs[idx], strict=True))
+        rewards = dict(zip(acting, result.reward[idx].tolist(), strict=True))
+        terminations = dict(zip(acting, terminated, strict=True))
+        self.agents = [] if truncated else [a for a, done in zip(acting, terminated, strict=True) if not done]
+        return obs, rewards, terminations, dict.fromkeys(acting, truncated), infos
+
+    def state(self) -> np.ndarray:
+        return self.core.state()
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            return None
+        return self.core.render()
+
+    def close(self) -> None:
+        self.core.close()
+
+
+def parallel_env(**config: Any) -> HerdParallelEnv:
+    """The native parallel environment (keyword arguments: the fields of ``SwarmEnvConfig``)."""
+    return HerdParallelEnv(**config)
+
+
+def env(**config: Any):
+    """The AEC form, made by PettingZoo's own ``parallel_to_aec`` (with its order-enforcing wrapper)."""
+    return parallel_to_aec(HerdParallelEnv(**config))

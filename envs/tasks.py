@@ -1,0 +1,408 @@
+"""The benchmark's tasks: reset distribution, altitude schedule, reward terms and terminations.
+
+A task only reads arrays (positions, velocities, graphs) and never steps a simulator (STYLE §1); the
+env core (:mod:`herdsim.envs.swarm_env`) owns the backend. All lengths are swarm units (paper metres;
+the world is ``scale`` times larger), horizontal vectors are ``(n, 2)``.
+
+    task = TASKS["aggregate"]()
+    episode = task.episode(rng, n=10, scenario=None, r_s=8.4, altitude=20.0, ground=0.0)
+    terms = task.reward_terms(context, RewardParams())      # name -> (n,) weighted terms; sum = reward
+
+Reward terms (each a weight times a value in [-1, 0], so a step's reward lies in [-Σ weights, 0]):
+
+- ``cohesion``: −clip((‖p_i − c‖ − R)/R, 0, 1), c the task's target centre (aggregate: the centroid
+  of the live drones; track and mission: the reference p_t(t)), R the radius of a compact disc of the
+  live drones at 2 d_safe spacing.
+- ``separation``: −clip((d_safe − d_i)/d_safe, 0, 1), d_i the nearest-neighbour distance.
+- ``uniformity``: −min(1, |d_i − d̄|/d̄), the drone's share of the uniformity metric M1.
+- ``alignment``: −min(1, ‖v_i − v_c‖/speed_scale), v_c the target velocity (0 when aggregating).
+- ``effort``: −min(1, ‖a_i‖²/a_max²), a_i the realised horizontal acceleration over the step.
+- ``connectivity``: |component of i|/n_live − 1 (0 while the swarm is one connected group).
+- ``altitude``: −min(1, |z_i − z_ref,i|/altitude_tolerance) (always 0 on the point-mass backend).
+- ``termination``: −1 on the step a drone terminates (crash, collision or leaving the arena).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from herdsim.controllers.base import Reference, check_range
+from herdsim.controllers.graph import NeighbourGraph
+from herdsim.envs.scenarios import SCENARIOS, Delayed, StraightThenCircle, ToTarget, informed_mask
+
+REWARD_TERMS = (
+    "cohesion", "separation", "uniformity", "alignment", "effort", "connectivity", "altitude", "termination",
+)
+"""Names of the reward terms, in the order they are reported."""
+
+TERMINATION_CAUSES = ("crash", "collision", "out_of_arena")
+"""Why a drone can terminate (reported in ``infos[agent]["termination_cause"]``)."""
+
+
+@dataclass(frozen=True)
+class RewardParams:
+    """Weights and scales of the reward terms (see the module docstring for the formulas)."""
+
+    cohesion: float = 1.0
+    """Weight of staying within the compact radius of the target centre."""
+    separation: float = 1.0
+    """Weight of keeping the nearest neighbour beyond ``safe_distance``."""
+    uniformity: float = 0.5
+    """Weight of a nearest-neighbour distance equal to the swarm mean."""
+    alignment: float = 0.5
+    """Weight of matching the target velocity."""
+    effort: float = 0.05
+    """Weight of the realised horizontal acceleration."""
+    connectivity: float = 1.0
+    """Weight of belonging to the largest possible connected group (team term)."""
+    altitude: float = 0.5
+    """Weight of holding the altitude reference."""
+    termination: float = 10.0
+    """Penalty on the step a drone terminates."""
+    safe_distance: float = 1.5
+    """d_safe in swarm units: nearer neighbours are penalised (r_b of the paper)."""
+    speed_scale: float = 2.0
+    """Velocity error, m/s, at which the alignment term saturates (the paper's reference speed)."""
+    altitude_tolerance: float = 2.0
+    """Altitude error, m, at which the altitude term saturates."""
+
+    def __post_init__(self) -> None:
+        for name in REWARD_TERMS:
+            check_range("RewardParams", name, getattr(self, name), 0.0)
+        for name in ("safe_distance", "speed_scale", "altitude_tolerance"):
+            check_range("RewardParams", name, getattr(self, name), 0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class TerminationParams:
+    """When a drone leaves the episode (PettingZoo removes it from ``agents`` and it never returns)."""
+
+    collision_distance: float = 0.5
+    """Two live drones nearer than this in 3-D (swarm units) both terminate (collision)."""
+    arena_radius: float = 200.0
+    """A drone farther than this from the origin (horizontally, swarm units) terminates."""
+    ceiling: float = 100.0
+    """A drone above this altitude (swarm units) terminates (out of the arena)."""
+
+    def __post_init__(self) -> None:
+        check_range("TerminationParams", "collision_distance", self.collision_distance, 0.0)
+        check_range("TerminationParams", "arena_radius", self.arena_radius, 0.0, low_open=True)
+        check_range("TerminationParams", "ceiling", self.ceiling, 0.0, low_open=True)
+
+
+@dataclass(frozen=True, eq=False)
+class Episode:
+    """What a reset draws: the start and the information the swarm is given.
+
+    Attributes:
+        positions: ``(n, 3)`` start positions, swarm units (z: start altitude).
+        informed: ``(n,)`` bool, drones that know ``reference``.
+        reference: the virtual-centre target ``t -> (p_t, v_t, a_t)`` with ``(2,)`` fields, or None.
+        centroid: ``(2,)`` initial centroid (the aggregation target of free swarming).
+        takeoff_time: ``(n,)`` seconds at which each drone starts climbing (all 0 when already airborne).
+    """
+
+    positions: np.ndarray
+    informed: np.ndarray
+    reference: Reference | None
+    centroid: np.ndarray
+    takeoff_time: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class StepContext:
+    """Everything a task needs to score one control step (arrays over all n drones).
+
+    Attributes:
+        positions: ``(n, 2)`` horizontal positions after the step.
+        velocities: ``(n, 2)`` horizontal velocities after the step.
+        acceleration: ``(n, 2)`` realised horizontal acceleration over the step.
+        altitude_error: ``(n,)`` z − z_ref.
+        graph: metric graph within r_s over the drones still alive.
+        los: its line-of-sight subset.
+        acted: ``(n,)`` bool, drones that were alive at the start of the step (the ones scored).
+        alive: ``(n,)`` bool, drones alive after the step's terminations.
+        terminated: ``(n,)`` bool, drones that terminated in this step.
+        target: the target centre sample (position, velocity) at the step's end time.
+        max_acceleration: a_max of the effort term, m/s².
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    acceleration: np.ndarray
+    altitude_error: np.ndarray
+    graph: NeighbourGraph
+    los: NeighbourGraph
+    acted: np.ndarray
+    alive: np.ndarray
+    terminated: np.ndarray
+    target: tuple[np.ndarray, np.ndarray]
+    max_acceleration: float
+
+
+def compact_radius(n: int, spacing: float) -> float:
+    """Radius of a hexagonally packed disc of ``n`` drones at ``spacing`` (plus half a spacing)."""
+    return spacing * math.sqrt(max(n, 1) * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * spacing
+
+
+def nearest_distances(los: NeighbourGraph, r_s: float) -> np.ndarray:
+    """``(n,)`` nearest-neighbour distances within r_s (the nearest neighbour is always a line-of-sight
+    one); r_s for a drone without neighbours."""
+    nearest = np.full(los.n, float(r_s))
+    if los.i.size:
+        starts = np.flatnonzero(np.r_[True, los.i[1:] != los.i[:-1]])  # edges are sorted by i
+        nearest[los.i[starts]] = np.minimum.reduceat(los.distance, starts)
+    return nearest
+
+
+def component_sizes(graph: NeighbourGraph) -> np.ndarray:
+    """``(n,)`` size of the connected component of each node of a symmetric ``graph``.
+
+    Min-label propagation with pointer jumping: every node takes the smallest label among itself and its
+    neighbours, then the label of its label; labels only decrease, and at the fixed point each component
+    carries its smallest node index. A few sweeps over the edges for compact swarms, no sparse matrix.
+    """
+    labels = np.arange(graph.n)
+    if graph.i.size:
+        starts = np.flatnonzero(np.r_[True, graph.i[1:] != graph.i[:-1]])  # edges are sorted by i
+        node = graph.i[starts]
+        while True:
+            new = labels.copy()
+            new[node] = np.minimum(labels[node], np.minimum.reduceat(labels[graph.j], starts))
+            new = new[new]
+            if np.array_equal(new, labels):
+                break
+            labels = new
+    return np.bincount(labels, minlength=graph.n)[labels]
+
+
+def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> dict[str, np.ndarray]:
+    """The weighted reward terms of every drone (zero for drones that did not act this step).
+
+    Args:
+        ctx: the step's arrays.
+        params: weights and scales.
+        r_s: sensing range, swarm units.
+
+    Returns:
+        name → ``(n,)`` float64 rows of one array, in :data:`REWARD_TERMS` order; their sum is the reward.
+    """
+    alive = ctx.alive
+    n_alive = max(int(alive.sum()), 1)
+    p_c, v_c = ctx.target
+    radius = compact_radius(n_alive, 2.0 * params.safe_distance)
+    nearest = nearest_distances(ctx.los, r_s)
+    mean_nearest = float(nearest[alive].mean()) if alive.any() else float(r_s)
+    gap, slip, acc = ctx.positions - p_c, ctx.velocities - v_c, ctx.acceleration
+    penalty = np.empty((len(REWARD_TERMS), ctx.alive.shape[0]))  # each row in [0, 1], order of REWARD_TERMS
+    penalty[0] = np.sqrt(np.einsum("nd,nd->n", gap, gap)) / radius - 1.0
+    np.maximum(penalty[0], 0.0, out=penalty[0])
+    penalty[1] = 1.0 - nearest / params.safe_distance
+    np.maximum(penalty[1], 0.0, out=penalty[1])
+    penalty[2] = np.abs(nearest - mean_nearest) / mean_nearest
+    penalty[3] = np.sqrt(np.einsum("nd,nd->n", slip, slip)) / params.speed_scale
+    penalty[4] = np.einsum("nd,nd->n", acc, acc) / ctx.max_acceleration**2
+    penalty[5] = 1.0 - component_sizes(ctx.graph) / n_alive
+    penalty[6] = np.abs(ctx.altitude_error) / params.altitude_tolerance
+    np.minimum(penalty, 1.0, out=penalty)
+    penalty[7] = ctx.terminated
+    weights = np.array([getattr(params, name) for name in REWARD_TERMS])
+    terms = penalty * (-weights[:, None] * ctx.acted)
+    return dict(zip(REWARD_TERMS, terms, strict=True))
+
+
+def terminations(
+    positions: np.ndarray, altitude: np.ndarray, crashed: np.ndarray, alive: np.ndarray,
+    graph: NeighbourGraph, params: TerminationParams,
+) -> dict[str, np.ndarray]:
+    """Which live drones terminate now, by cause.
+
+    Args:
+        positions: ``(n, 2)`` horizontal positions, swarm units.
+        altitude: ``(n,)`` z, swarm units.
+        crashed: ``(n,)`` bool crash flags from the backend (ground contact, flipped, non-finite state).
+        alive: ``(n,)`` bool, drones alive before this step's terminations.
+        graph: metric graph over the live drones (its edges give the nearest pairs).
+        params: thresholds.
+
+    Returns:
+        ``{"crash", "collision", "out_of_arena"}`` → ``(n,)`` bool (only live drones can be True).
+    """
+    close = graph.distance < params.collision_distance  # planar distance: a lower bound of the 3-D one
+    i, j = graph.i[close], graph.j[close]
+    dz = altitude[i] - altitude[j]
+    hit = graph.distance[close] ** 2 + dz * dz < params.collision_distance**2
+    collided = np.zeros(graph.n, dtype=bool)
+    collided[i[hit]] = True
+    radial = np.einsum("nd,nd->n", positions, positions)
+    outside = ~np.isfinite(radial) | (radial > params.arena_radius**2) | (altitude > params.ceiling)
+    return {"crash": crashed & alive, "collision": collided & alive, "out_of_arena": outside & alive}
+
+
+@dataclass(frozen=True)
+class Task:
+    """Base task: free aggregation at a fixed altitude (subclasses change the episode and the target).
+
+    ``ground`` below is the resting height of a landed drone on backends that start on the ground for a
+    take-off, or None where drones start airborne (the point-mass backend).
+    """
+
+    name = "aggregate"
+    description = "aggregate into one integrated, uniform, stable swarm (free swarming, eq. 3)"
+    default_scenario = "case1"
+
+    def default_seconds(self, n: int, backend: str, altitude: float) -> float:
+        """Episode length in seconds when the config leaves it open."""
+        return 30.0
+
+    def episode(
+        self, rng: np.random.Generator, *, n: int, scenario: str | None, r_s: float, altitude: float,
+        ground: float | None,
+    ) -> Episode:
+        """Draw an episode start: a registered scenario's horizontal layout, at cruise altitude."""
+        xy = self._layout(rng, n, scenario, r_s)
+        return Episode(self._lift(xy, altitude), np.zeros(n, bool), None, xy.mean(axis=0), np.zeros(n))
+
+    def target(self, t: float, episode: Episode, positions: np.ndarray, alive: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Target centre ``((2,) position, (2,) velocity)``: here the live drones' centroid, at rest."""
+        centre = positions[alive].mean(axis=0) if alive.any() else episode.centroid
+        return centre, np.zeros(2)
+
+    def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:
+        """``(n,)`` z_ref at time ``t``: the cruise altitude."""
+        return np.full(episode.positions.shape[0], altitude)
+
+    def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None) -> np.ndarray:
+        """``(n,)`` bool: drones whose horizontal command is applied (all, unless taking off)."""
+        return np.ones(z.shape[0], dtype=bool)
+
+    def _layout(self, rng: np.random.Generator, n: int, scenario: str | None, r_s: float) -> np.ndarray:
+        name = scenario or self.default_scenario
+        if name not in SCENARIOS:
+            raise ValueError(f"unknown scenario {name!r}: choose one of {', '.join(map(repr, SCENARIOS))}")
+        return np.array(SCENARIOS[name](rng, n=n, r_s=r_s).positions[:, :2], dtype=float)
+
+    @staticmethod
+    def _lift(xy: np.ndarray, z: float) -> np.ndarray:
+        return np.column_stack([xy, np.full(xy.shape[0], z)])
+
+
+@dataclass(frozen=True)
+class AggregateTask(Task):
+    """Aggregate into one integrated, uniform, stable swarm around the initial centroid (eq. 3)."""
+
+
+@dataclass(frozen=True)
+class TrackTask(Task):
+    """Follow a moving reference known to 1/5 of the drones (eqs. 8a/8b; the paper's Fig. 4)."""
+
+    name = "track"
+    description = "follow a moving reference (straight, then a circle) with 1/5 informed drones"
+    default_scenario = "track"
+    speed: float = 2.0
+    """Reference speed, m/s."""
+    straight_time: float = 30.0
+    """Straight segment along +x before the circle, s."""
+    radius: float = 40.0
+    """Circle radius, swarm units."""
+
+    def __post_init__(self) -> None:
+        owner = type(self).__name__
+        check_range(owner, "speed", self.speed, 0.0, low_open=True)
+        check_range(owner, "straight_time", self.straight_time, 0.0)
+        check_range(owner, "radius", self.radius, 0.0, low_open=True)
+
+    def default_seconds(self, n: int, backend: str, altitude: float) -> float:
+        return 60.0
+
+    def episode(
+        self, rng: np.random.Generator, *, n: int, scenario: str | None, r_s: float, altitude: float,
+        ground: float | None,
+    ) -> Episode:
+        xy = self._layout(rng, n, scenario, r_s)
+        centroid = xy.mean(axis=0)
+        reference = StraightThenCircle(centroid, self.speed, self.straight_time, self.radius)
+        informed = informed_mask(None, n, has_reference=True, rng=rng)
+        return Episode(self._lift(xy, altitude), informed, reference, centroid, np.zeros(n))
+
+    def target(self, t: float, episode: Episode, positions: np.ndarray, alive: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        sample = episode.reference(t)
+        return np.asarray(sample.position, dtype=float), np.asarray(sample.velocity, dtype=float)
+
+
+@dataclass(frozen=True)
+class MissionTask(TrackTask):
+    """The full flight of the paper's §5.3: take-off and climb in batches (MuJoCo), aggregate, then fly
+    to a target at 2 m/s. On the point-mass backend the drones start airborne (no take-off phase).
+
+    Until a drone has climbed to ``gate_fraction`` of the cruise altitude the env ignores its horizontal
+    command: the task flies the take-off, not the policy.
+    """
+
+    name = "mission"
+    description = "take-off and climb (MuJoCo), aggregate, then fly to a target at 2 m/s"
+    default_scenario = "case1"
+    aggregate_seconds: float = 20.0
+    """Hold the reference at the initial centroid this long after the last drone reached altitude."""
+    target_offset: tuple[float, float] = (60.0, 0.0)
+    """Target relative to the initial centroid, swarm units."""
+    batch_size: int = 10
+    """Drones that take off together (MuJoCo)."""
+    batch_interval: float = 1.5
+    """Seconds between two take-off batches (MuJoCo)."""
+    climb_rate: float = 3.0
+    """Climb speed of the altitude reference, m/s (MuJoCo)."""
+    gate_fraction: float = 0.5
+    """Horizontal commands act once z ≥ ground + gate_fraction·(altitude − ground)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_range("MissionTask", "aggregate_seconds", self.aggregate_seconds, 0.0)
+        check_range("MissionTask", "batch_size", self.batch_size, 1)
+        check_range("MissionTask", "batch_interval", self.batch_interval, 0.0)
+        check_range("MissionTask", "climb_rate", self.climb_rate, 0.0, low_open=True)
+        check_range("MissionTask", "gate_fraction", self.gate_fraction, 0.0, 1.0)
+
+    def climb_seconds(self, n: int, altitude: float, ground: float | None) -> float:
+        """Time until the last take-off batch reaches cruise altitude (0 when starting airborne)."""
+        if ground is None:
+            return 0.0
+        batches = math.ceil(n / self.batch_size)
+        return (batches - 1) * self.batch_interval + max(altitude - ground, 0.0) / self.climb_rate
+
+    def default_seconds(self, n: int, backend: str, altitude: float) -> float:
+        climb = self.climb_seconds(n, altitude, 0.0) if backend == "mujoco" else 0.0
+        travel = math.hypot(*self.target_offset) / self.speed
+        return climb + self.aggregate_seconds + travel + 10.0
+
+    def episode(
+        self, rng: np.random.Generator, *, n: int, scenario: str | None, r_s: float, altitude: float,
+        ground: float | None,
+    ) -> Episode:
+        xy = self._layout(rng, n, scenario, r_s)
+        centroid = xy.mean(axis=0)
+        start_z = altitude if ground is None else ground
+        takeoff = np.zeros(n) if ground is None else (np.arange(n) // self.batch_size) * self.batch_interval
+        delay = self.climb_seconds(n, altitude, ground) + self.aggregate_seconds
+        reference = Delayed(ToTarget(centroid, centroid + np.asarray(self.target_offset), self.speed), delay)
+        informed = informed_mask(None, n, has_reference=True, rng=rng)
+        return Episode(self._lift(xy, start_z), informed, reference, centroid, takeoff)
+
+    def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:
+        start = episode.positions[:, 2]
+        climbed = self.climb_rate * np.maximum(t - episode.takeoff_time, 0.0)
+        return np.minimum(start + climbed, np.maximum(start, altitude))
+
+    def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None) -> np.ndarray:
+        if ground is None:
+            return np.ones(z.shape[0], dtype=bool)
+        return z >= ground + self.gate_fraction * (altitude - ground)
+
+
+TASKS: dict[str, type[Task]] = {"aggregate": AggregateTask, "track": TrackTask, "mission": MissionTask}
+"""Registered tasks: name → class (instantiate with defaults or overrides)."""

@@ -1,0 +1,107 @@
+"""``herdsim perf flight``: speed of the MuJoCo quadrotor flight stack against raw ``mj_step``.
+
+    herdsim perf flight                     # N = 1, 10, 50, 200, 1000
+    python -m herdsim.scripts.perf_flight --drones 50 200 --seconds 1
+
+For each swarm size it prints one Markdown row: the model build time (compose + compile, first build in
+this process), raw ``mj_step`` physics steps per second (the same model, the drones held up by a constant
+hover force, no control), the full stack hovering (altitude hold, converter, attitude loop, motor lag,
+wrench) in physics steps per second, its real-time factor, the ratio full / raw, the flight stack's own
+cost per physics step (full minus raw) and the cost per drone-step. One core, wall-clock timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+
+from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, build_model
+
+DEFAULT_SIZES = (1, 10, 50, 200, 1000)
+
+
+def _best_rates(steps: dict, budget_s: float, rounds: int = 5) -> dict[str, float]:
+    """Best calls-per-second of each callable in ``steps``, timed in alternating rounds.
+
+    Each round gives every callable ``budget_s / rounds`` seconds; the best round counts (the least
+    disturbed by other processes on a shared machine).
+    """
+    best = dict.fromkeys(steps, 0.0)
+    for step in steps.values():
+        step()  # warm-up
+    for _ in range(rounds):
+        for name, step in steps.items():
+            calls, start = 0, time.perf_counter()
+            while (elapsed := time.perf_counter() - start) < budget_s / rounds:
+                for _ in range(5):
+                    step()
+                calls += 5
+            best[name] = max(best[name], calls / elapsed)
+    return best
+
+
+def measure(n: int, config: FlightConfig, budget_s: float = 1.0) -> dict[str, float]:
+    """One row of the table for ``n`` drones (see the module docstring for the columns)."""
+    cfg = replace(config, n_drones=n)
+    start = time.perf_counter()
+    build_model(n, cfg)
+    build_s = time.perf_counter() - start
+    swarm = QuadrotorSwarm(cfg)
+    z_ref = swarm.positions()[:, 2]
+    acc = np.zeros((n, 2))
+    swarm.step_acceleration(acc, z_ref)  # sets the contact flag as in flight
+    model, data = swarm.model, mujoco.MjData(swarm.model)
+    data.qpos[:] = swarm.data.qpos
+    data.xfrc_applied[swarm.body_ids, 2] = swarm.mass * 9.81
+
+    def raw_control_step() -> None:
+        for _ in range(cfg.n_substeps):
+            mujoco.mj_step(model, data)
+
+    rates = _best_rates({"raw": raw_control_step, "full": lambda: swarm.step_acceleration(acc, z_ref)},
+                        budget_s)
+    raw, full = rates["raw"] * cfg.n_substeps, rates["full"] * cfg.n_substeps
+    return {
+        "n": n, "build_s": build_s, "raw": raw, "full": full, "rtf": full * cfg.physics_dt, "ratio": raw / full,
+        "stack_us": 1e6 * (1.0 / full - 1.0 / raw), "us_per_drone": 1e6 / (full * n),
+    }
+
+
+def run(sizes: tuple[int, ...] = DEFAULT_SIZES, config: FlightConfig | None = None,
+        budget_s: float = 1.0) -> list[dict[str, float]]:
+    """Measure every swarm size, print the Markdown table and return its rows."""
+    cfg = config or FlightConfig()
+    print(f"physics_dt = {cfg.physics_dt * 1e3:g} ms, integrator = {cfg.integrator}, control_dt = "
+          f"{cfg.control_dt * 1e3:g} ms, floor_contact = {cfg.floor_contact} (airborne: contacts skipped)\n")
+    print("| N | build (s) | raw mj_step (steps/s) | full stack (steps/s) | real-time factor | full / raw "
+          "| stack cost (µs/step) | µs per drone-step |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    rows = []
+    for n in sizes:
+        r = measure(n, cfg, budget_s)
+        rows.append(r)
+        print(f"| {n} | {r['build_s']:.2f} | {r['raw']:,.0f} | {r['full']:,.0f} | {r['rtf']:,.1f} "
+              f"| {r['ratio']:.2f} | {r['stack_us']:.1f} | {r['us_per_drone']:.2f} |", flush=True)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point (``herdsim perf flight``)."""
+    parser = argparse.ArgumentParser(prog="herdsim perf flight", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--drones", type=int, nargs="+", default=list(DEFAULT_SIZES),
+                        help="swarm sizes (default: %(default)s)")
+    parser.add_argument("--seconds", type=float, default=1.0, help="timing budget per measurement (s)")
+    parser.add_argument("--physics-dt", type=float, default=FlightConfig.physics_dt, help="MuJoCo timestep (s)")
+    parser.add_argument("--integrator", default=FlightConfig.integrator, choices=("euler", "implicitfast", "rk4"))
+    args = parser.parse_args(argv)
+    config = FlightConfig(physics_dt=args.physics_dt, integrator=args.integrator)
+    run(tuple(args.drones), config, args.seconds)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
