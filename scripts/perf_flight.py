@@ -89,6 +89,26 @@ def run(sizes: tuple[int, ...] = DEFAULT_SIZES, config: FlightConfig | None = No
     return rows
 
 
+def measure_mission(n: int = 50, seconds: float = 120.0) -> dict[str, float]:
+    """The paper's mission (take-off, climb, aggregate, track; shepherding), timed without video.
+
+    ``rtf`` counts physics + control (the swarm law, the flight stack, MuJoCo); ``rtf_all`` also counts the
+    per-step collision check and the 10 Hz metrics. ``ratio`` is the wall time per physics step of the
+    airborne flight over a raw ``mj_step`` of the same model: how far the whole loop is from the floor.
+    """
+    from herdsim.envs.flight import FlightMission, MissionConfig
+
+    mission = FlightMission(MissionConfig(n_drones=n, seconds=seconds))
+    start = time.perf_counter()
+    log = mission.run()
+    total = time.perf_counter() - start
+    raw = measure(n, mission.swarm.config, budget_s=0.5)["raw"]
+    rtf = log.summary["real_time_factor"]
+    per_step = 1.0 / (rtf / mission.swarm.physics_dt)
+    return {"n": n, "seconds": seconds, "rtf": rtf, "rtf_all": seconds / total, "ratio": per_step * raw,
+            "components": log.summary["components_final"], "collisions": log.summary["collisions"]}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point (``herdsim perf flight``)."""
     parser = argparse.ArgumentParser(prog="herdsim perf flight", description=__doc__.split("\n\n")[0])
@@ -97,9 +117,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=1.0, help="timing budget per measurement (s)")
     parser.add_argument("--physics-dt", type=float, default=FlightConfig.physics_dt, help="MuJoCo timestep (s)")
     parser.add_argument("--integrator", default=FlightConfig.integrator, choices=("euler", "implicitfast", "rk4"))
+    parser.add_argument("--mission", type=int, default=50, help="drones in the timed mission (0: skip it)")
     args = parser.parse_args(argv)
     config = FlightConfig(physics_dt=args.physics_dt, integrator=args.integrator)
     run(tuple(args.drones), config, args.seconds)
+    if args.mission:
+        m = measure_mission(args.mission)
+        print("\n| mission | real-time factor (physics + control) | incl. metrics and collision checks "
+              "| time per physics step / raw mj_step | components | collisions |")
+        print("|---|---:|---:|---:|---:|---:|")
+        print(f"| {m['n']} drones, {m['seconds']:.0f} s | {m['rtf']:.1f} | {m['rtf_all']:.1f} | {m['ratio']:.2f} "
+              f"| {m['components']} | {m['collisions']} |")
     return 0
 
 
