@@ -35,7 +35,6 @@ def test_olfati_algorithm_1_fragments_for_large_swarms(case):
     assert traj.metrics["components"][-1] >= 5
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("seed", [2, 5])
 def test_earlier_law_fragments_from_the_sparse_start_where_shepherding_does_not(seed):
     """[11]-reconstructed fragments from case 2 in 3 of seeds 0–5 (seeds 2, 4, 5); shepherding never."""
