@@ -2,6 +2,8 @@
 
     herdsim fly      a MuJoCo quadrotor swarm flight with metrics, plots and video (the main job)
     herdsim repro    the paper's numerical study (Figs. 3 and 4) on point-mass robots
+    herdsim bench    policies x tasks x scenarios x sizes x seeds x backends, resumable, with a leaderboard
+    herdsim train    the learned baseline (parameter-shared PPO)
     herdsim perf     benchmarks that print tables (pointmass, flight, env)
     herdsim list     registered scenarios, controllers and tasks
 
@@ -22,6 +24,8 @@ from collections.abc import Sequence
 COMMANDS = {
     "fly": ("herdsim.scripts.fly", "fly a MuJoCo quadrotor swarm (the paper's flight study, Fig. 5)"),
     "repro": ("herdsim.scripts.repro", "reproduce the paper's numerical study (Figs. 3-4) on point masses"),
+    "bench": ("herdsim.scripts.bench", "compare policies on a grid of tasks, sizes, seeds and backends"),
+    "train": ("herdsim.scripts.train", "train the parameter-shared PPO baseline on the aggregate task"),
     "perf": ("herdsim.scripts.perf", "speed benchmarks, printed as Markdown tables"),
     "list": ("herdsim.scripts.listing", "list registered scenarios, controllers and tasks"),
 }

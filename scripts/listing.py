@@ -6,7 +6,7 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("what", nargs="?", choices=("scenarios", "controllers", "all"), default="all")
+    parser.add_argument("what", nargs="?", choices=("scenarios", "controllers", "tasks", "all"), default="all")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -22,4 +22,10 @@ def run(args: argparse.Namespace) -> int:
         print("controllers:")
         for name, entry in CONTROLLERS.items():
             print(f"  {name:12s} {entry.label}: {entry.description}")
+    if args.what in ("tasks", "all"):
+        from herdsim.envs.tasks import TASKS
+
+        print("tasks (herdsim.envs.parallel_env(task=...)):")
+        for name, task in TASKS.items():
+            print(f"  {name:12s} {task.description}")
     return 0
