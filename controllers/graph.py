@@ -126,12 +126,13 @@ def line_of_sight(
     """
     heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[graph.i]
     key = graph.i * n_sectors + sector_index(graph.azimuth, n_sectors, heading_e)
-    # one sort by (robot, sector, distance): distances are < r_s, so key + distance / (r_s + 1) orders all three
-    order = np.argsort(key + graph.distance / (graph.distance.max(initial=0.0) + 1.0))
-    sorted_key = key[order]
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = sorted_key[1:] != sorted_key[:-1]
-    los = graph.subset(order[first])
+    # nearest per (robot, sector) by a scatter-min, O(e); exact distance ties keep the first edge
+    nearest = np.full(graph.n * n_sectors, np.inf)
+    np.minimum.at(nearest, key, graph.distance)
+    candidates = np.flatnonzero(graph.distance == nearest[key])
+    if candidates.size > np.count_nonzero(np.isfinite(nearest)):
+        candidates = candidates[np.unique(key[candidates], return_index=True)[1]]
+    los = graph.subset(candidates)
     herding = np.bincount(los.i, minlength=graph.n) < n_sectors
     return los, herding
 
