@@ -22,6 +22,17 @@ reset restores state and never rebuilds. Drones collide with the floor only (nev
 
 ``step_attitude`` and ``step_rotor_thrusts`` enter the same physics step lower down (RL action types).
 
+**Faults and disturbances** (:mod:`herdsim.envs.disturbances` builds them): ``disable(mask)`` cuts the
+motors of some drones (their thrust decays with the motor lag and they fall); ``external_force`` ``(n, 3)``
+N is added to the world force of every drone each physics step (wind; None costs nothing);
+``set_vehicle_parameters`` gives each drone its own mass, inertia, rotor thrust gains and motor time
+constant in the physics while the flight stack keeps the nominal values (model mismatch).
+
+**Bad input and instability**: every ``step_*`` checks its arguments (shape, real dtype, finite) and
+raises ``ValueError`` before touching the state. When MuJoCo reports a diverging simulation (non-finite
+or huge qpos, qvel or qacc; it then resets the data by itself), the state is put back to the start of the
+control step and :class:`SimulationUnstable` is raised, so NaNs never propagate.
+
 **Timestep** (measured, ``tests/test_quadrotor.py::test_timestep``): physics_dt = 5 ms, Euler. Halving it
 changes a 20 s aggressive open-loop manoeuvre (±4 m/s², ~110 m flown) by 0.11 m / 0.03 m/s; implicitfast
 gives the same trajectory (no velocity-dependent MuJoCo forces); RK4 halves the error (0.11 m against
@@ -29,7 +40,8 @@ an RK4 1.25 ms reference, Euler 0.21 m) at ~4.7x the MuJoCo cost (raw mj_step 13
 **Speed** (``herdsim perf flight``): the stack adds about one raw ``mj_step`` per physics step at N = 50
 and less per drone at N = 1000; airborne swarms skip floor collision detection (``CONTACT_MARGIN``).
 
-Version history: v1 — first release.
+Version history: v1 — first release; v1.1 — motor cut-off, external forces, per-drone vehicle
+parameters, argument checks and the instability guard (a fault-free flight is unchanged).
 """
 
 from __future__ import annotations
@@ -38,7 +50,7 @@ import copy
 import functools
 import hashlib
 import importlib.metadata
-import inspect
+import marshal
 import logging
 import math
 import os
@@ -76,6 +88,22 @@ CONTACT_MARGIN = 0.05
 Checked once per control step: a drone can touch the floor when its origin height, extrapolated two control
 steps ahead at its current descent rate, is below the collision box's bounding radius plus this margin.
 An airborne swarm then skips collision detection, which costs as much as the rest of mj_step at N = 50."""
+
+DIVERGENCE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                       mujoco.mjtWarning.mjWARN_BADQACC)
+"""MuJoCo warnings after which it has reset the data by itself (non-finite or > 1e10 qpos, qvel, qacc)."""
+
+
+class SimulationUnstable(RuntimeError):
+    """MuJoCo diverged during a control step; the swarm's state was restored to the step's start.
+
+    Attributes:
+        reason: one line naming the MuJoCo warning, the drone and the simulation time.
+    """
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -153,8 +181,8 @@ def compose_mjcf(n_drones: int) -> mjcf.RootElement:
 
     Each copy is renamed ``drone_<k>`` so every element is prefixed ``drone_<k>/`` (``drone_7/imu``). A
     free joint must sit on a top-level body, and an attachment frame is one, so the robot's own free joint
-    moves to the frame: each drone is the frame body ``drone_<k>/`` (the joint ``drone_<k>/root/``) with the
-    robot's body ``drone_<k>/quad`` welded inside. The robot's keyframe is replaced by one scene ``hover``
+    moves to the frame (the joint ``drone_<k>/root/``), and the compiler fuses the jointless robot body into
+    it: each drone is one body ``drone_<k>/`` holding the robot's geoms, sites and inertia. The robot's keyframe is replaced by one scene ``hover``
     keyframe (drones on a square grid ``KEYFRAME_SPACING`` apart at the robot keyframe's pose).
     """
     arena = mjcf.from_path(str(asset_path("scene.xml")))
@@ -174,6 +202,7 @@ def compose_mjcf(n_drones: int) -> mjcf.RootElement:
     qpos[:, 0] = (k % side - (side - 1) / 2) * KEYFRAME_SPACING
     qpos[:, 1] = (k // side - (side - 1) / 2) * KEYFRAME_SPACING
     arena.keyframe.add("key", name="hover", qpos=qpos.ravel())
+    arena.compiler.fusestatic = True  # fuse each robot body into its frame: one body per drone, not two
     return arena
 
 
@@ -188,12 +217,15 @@ def composed_xml(n_drones: int) -> str:
     digest = hashlib.sha256()
     for name in ("scene.xml", "quad/quad.xml"):
         digest.update(asset_path(name).read_bytes())
-    digest.update(inspect.getsource(compose_mjcf).encode())
+    digest.update(marshal.dumps(compose_mjcf.__code__))  # the code that runs, not the file on disk
     digest.update(f"{n_drones}|{importlib.metadata.version('dm-control')}".encode())
     path = cache_dir() / f"scene_{n_drones}_{digest.hexdigest()[:16]}.xml"
     if path.exists():
         return path.read_text()
-    xml = compose_mjcf(n_drones).to_xml_string()
+    try:
+        xml = compose_mjcf(n_drones).to_xml_string()
+    except (SyntaxError, KeyError, ValueError, AttributeError) as err:  # lxml's XMLSyntaxError is a SyntaxError
+        raise malformed_assets(err) from err
     try:
         write_text(path, xml)
     except OSError as err:  # an unwritable cache only costs the composition next time
@@ -201,10 +233,26 @@ def composed_xml(n_drones: int) -> str:
     return xml
 
 
+def malformed_assets(err: Exception) -> ValueError:
+    """The error for asset files that do not parse or compile: what failed, and how to get good files back."""
+    from herdsim import assets
+
+    detail = " ".join(str(err).split())  # MuJoCo's compiler messages span several lines
+    return ValueError(
+        f"herdsim's MJCF assets in {assets.ASSETS_DIR} are malformed ({type(err).__name__}: {detail}): "
+        "restore assets/scene.xml and assets/quad/quad.xml from the repository (git checkout -- assets) or "
+        "reinstall herdsim (`pip install -e .`)"
+    )
+
+
 @functools.lru_cache(maxsize=8)
 def _compiled(n_drones: int) -> mujoco.MjModel:
     """The composed N-drone model with the asset files' own options (compiled once per process)."""
-    return mujoco.MjModel.from_xml_string(composed_xml(n_drones))
+    xml = composed_xml(n_drones)
+    try:
+        return mujoco.MjModel.from_xml_string(xml)
+    except ValueError as err:
+        raise malformed_assets(err) from err
 
 
 @functools.lru_cache(maxsize=16)
@@ -235,6 +283,42 @@ def _contiguous(addresses: np.ndarray, stride: int, what: str) -> int:
     if not np.array_equal(addresses, addresses[0] + stride * np.arange(len(addresses))):
         raise RuntimeError(f"drone {what} are not contiguous in the composed model: {addresses[:4]}...")
     return int(addresses[0])
+
+
+def motor_alpha(physics_dt: float, tau: float | np.ndarray) -> float | np.ndarray:
+    """Per-step factor ``α = 1 - exp(-dt/τ)`` of the first-order rotor lag (1 for τ = 0), scalar or array."""
+    if np.ndim(tau) == 0:
+        return 1.0 - math.exp(-physics_dt / tau) if tau > 0 else 1.0
+    tau = np.asarray(tau, dtype=float)
+    return np.where(tau > 0, -np.expm1(-physics_dt / np.maximum(tau, 1e-300)), 1.0)
+
+
+def _real_array(name: str, value: object, shapes: tuple[tuple[int, ...], ...]) -> np.ndarray | float:
+    """``value`` as a float array of one of ``shapes``, finite; else ``ValueError`` naming the problem.
+
+    Accepts integer and floating dtypes only (no bool, complex, strings or objects). Python floats pass
+    through where a scalar is allowed (the fast path of the control loop).
+    """
+    if type(value) is float and () in shapes and math.isfinite(value):
+        return value
+    try:
+        arr = value if type(value) is np.ndarray else np.asarray(value)
+    except ValueError as err:  # ragged nested sequences
+        raise ValueError(f"{name} is not a numeric array ({err}); the swarm state is unchanged") from None
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must hold real numbers (int or float), got dtype {arr.dtype}; "
+                         "the swarm state is unchanged")
+    if arr.shape not in shapes:
+        allowed = " or ".join(str(s) if s else "a scalar" for s in shapes)
+        raise ValueError(f"{name} must have shape {allowed}, got {arr.shape}; the swarm state is unchanged")
+    arr = arr.astype(float, copy=False)
+    if not math.isfinite(arr.sum()):  # one reduction; the exact check only to report (or a finite overflow)
+        finite = np.isfinite(arr)
+        if not finite.all():
+            rows = np.flatnonzero(~finite.reshape(arr.shape[0], -1).all(axis=1)) if arr.ndim else []
+            where = f" (drones {list(map(int, rows[:10]))})" if len(rows) else ""
+            raise ValueError(f"{name} contains NaN or inf{where}; the swarm state is unchanged")
+    return arr
 
 
 # --- swarm ---------------------------------------------------------------------------------------------
@@ -270,9 +354,9 @@ class QuadrotorSwarm:
         def ids(kind: mujoco.mjtObj, name: str) -> np.ndarray:
             return np.array([mujoco.mj_name2id(m, kind, DRONE_PREFIX.format(k) + name) for k in range(n)])
 
-        bodies = ids(mujoco.mjtObj.mjOBJ_BODY, "quad")  # the robot body inside each attachment frame
+        bodies = ids(mujoco.mjtObj.mjOBJ_BODY, "")  # the attachment frames, each holding one fused drone
         joints = ids(mujoco.mjtObj.mjOBJ_JOINT, FRAME_JOINT + "/")
-        b0 = _contiguous(bodies, 2, "bodies")  # frame body, robot body, frame body, ...
+        b0 = _contiguous(bodies, 1, "bodies")
         q0 = _contiguous(m.jnt_qposadr[joints], 7, "qpos addresses")
         v0 = _contiguous(m.jnt_dofadr[joints], 6, "dof addresses")
         self.body_ids = bodies
@@ -299,7 +383,7 @@ class QuadrotorSwarm:
         self.attitude_gains = (k_r, k_omega)
         self._mixer = AttitudeMixer(n, self.inertia, k_r, k_omega, self.allocation, self.max_rotor_thrust)
         self._convert = get_converter(c.converter)
-        self._alpha = 1.0 - math.exp(-c.physics_dt / c.motor_time_constant) if c.motor_time_constant > 0 else 1.0
+        self._alpha = motor_alpha(c.physics_dt, c.motor_time_constant)
         body_wrench = np.zeros((4, 3, 2))  # rotor thrusts -> body [force | moment] columns
         body_wrench[:, 2, 0] = 1.0
         body_wrench[:, :, 1] = self.allocation[1:].T
@@ -309,9 +393,9 @@ class QuadrotorSwarm:
         # Views into MjData (fixed buffers, never reallocated) and preallocated work arrays.
         self._qpos = d.qpos[q0:q0 + 7 * n].reshape(n, 7)
         self._qvel = d.qvel[v0:v0 + 6 * n].reshape(n, 6)
-        self._xmat = d.xmat[b0:b0 + 2 * n:2].reshape(n, 3, 3)
+        self._xmat = d.xmat[b0:b0 + n].reshape(n, 3, 3)
         self._omega = self._qvel[:, 3:]
-        self._xfrc = d.xfrc_applied[b0:b0 + 2 * n:2].reshape(n, 2, 3)
+        self._xfrc = d.xfrc_applied[b0:b0 + n].reshape(n, 2, 3)
         self._xfrc_columns = self._xfrc.transpose(0, 2, 1)  # (n, 3, 2): world [force | torque] columns
         self._rot_d_t = np.zeros((n, 3, 3))
         self._thrust_des = np.zeros(n)
@@ -321,6 +405,16 @@ class QuadrotorSwarm:
         self._wrench = np.zeros((n, 3, 2))
         self._wrench_flat = self._wrench.reshape(n, 6)
         self._drag = np.zeros((n, 3))
+        self._force = self._xfrc[:, 0]  # (n, 3) world forces (view)
+        self._external: np.ndarray | None = None
+        self._motor_on = np.ones(n, dtype=bool)
+        self._thrust_scale: np.ndarray | None = None  # (n, 4) rotor thrust gains of the vehicle parameters
+        self._rotor_gain: np.ndarray | None = None  # thrust scale with cut motors zeroed; None: all nominal
+        self._addresses = {mujoco.mjtWarning.mjWARN_BADQPOS: (q0, 7), mujoco.mjtWarning.mjWARN_BADQVEL: (v0, 6),
+                           mujoco.mjtWarning.mjWARN_BADQACC: (v0, 6)}  # warning -> (first address, per drone)
+        self._warnings = d.warning.number  # live view of MuJoCo's warning counters
+        self._divergence = tuple(int(w) for w in DIVERGENCE_WARNINGS)
+        self._saved = (np.zeros(m.nq), np.zeros(m.nv), np.zeros((n, 4)), np.zeros((n, 4)))
         # Euler/implicitfast: mj_step2 then mj_step1, so xmat always matches qpos between steps; RK4 cannot
         # be split, so it steps whole and refreshes the kinematics after.
         self._integrate = ((mujoco.mj_step, mujoco.mj_kinematics) if c.integrator == "rk4"
@@ -355,8 +449,84 @@ class QuadrotorSwarm:
         return self._omega.copy()
 
     def rotor_thrusts(self) -> np.ndarray:
-        """``(n, 4)`` current (lagged) rotor thrusts (N)."""
+        """``(n, 4)`` current (lagged) rotor thrusts (N), after any thrust gain or motor cut-off."""
         return self._thrust.copy()
+
+    @property
+    def enabled(self) -> np.ndarray:
+        """``(n,)`` bool, drones whose motors run (False after :meth:`disable`, until the next reset)."""
+        return self._motor_on.copy()
+
+    @property
+    def masses(self) -> np.ndarray:
+        """``(n,)`` physical masses in the model (kg); ``mass`` is the nominal one the flight stack uses."""
+        return self.model.body_mass[self.body_ids].copy()
+
+    @property
+    def external_force(self) -> np.ndarray | None:
+        """``(n, 3)`` world force added to every drone each physics step (N), or None (no extra cost)."""
+        return None if self._external is None else self._external.copy()
+
+    @external_force.setter
+    def external_force(self, force: np.ndarray | None) -> None:
+        if force is None:
+            self._external = None
+            return
+        f = _real_array("external_force", force, ((self.n, 3),))
+        if self._external is None:
+            self._external = np.empty((self.n, 3))
+        self._external[:] = f
+
+    def disable(self, mask: np.ndarray) -> None:
+        """Cut the motors of the drones in ``mask`` (``(n,)`` bool or indices): thrust decays to zero with
+        the motor lag, the attitude loop no longer acts, the drones fall. Undone only by :meth:`reset`."""
+        index = np.arange(self.n)[mask]  # IndexError / shape errors for a bad mask
+        self._motor_on[index] = False
+        self._update_gain()
+
+    def set_vehicle_parameters(self, masses: np.ndarray | None = None, inertias: np.ndarray | None = None,
+                               thrust_scale: np.ndarray | None = None,
+                               motor_time_constants: np.ndarray | None = None) -> None:
+        """Give each drone its own physical parameters (kept across resets; None: nominal).
+
+        The flight stack (altitude hold, converter, attitude gains, mixer) keeps using the nominal
+        ``mass``, ``inertia`` and rotor model, as a real controller tuned for the nominal vehicle would.
+
+        Args:
+            masses: ``(n,)`` masses (kg).
+            inertias: ``(n, 3)`` principal moments of inertia (kg m², the nominal principal axes).
+            thrust_scale: ``(n, 4)`` rotor thrust over command (the rotors' thrust-constant errors).
+            motor_time_constants: ``(n,)`` first-order rotor lags τ (s); 0 means instantaneous.
+        """
+        m, ids, n = self.model, self.body_ids, self.n
+        nominal = build_model(n, self.config)
+        arrays = [_real_array(name, value, ((n, *tail),)) if value is not None else None
+                  for name, value, tail in (("masses", masses, ()), ("inertias", inertias, (3,)),
+                                            ("thrust_scale", thrust_scale, (4,)),
+                                            ("motor_time_constants", motor_time_constants, ()))]
+        mass, inertia, scale, tau = arrays
+        for name, value in (("masses", mass), ("inertias", inertia), ("thrust_scale", scale)):
+            if value is not None and value.min() <= 0.0:
+                raise ValueError(f"set_vehicle_parameters: {name} must be > 0, got a minimum of {value.min()!r}")
+        if tau is not None and tau.min() < 0.0:
+            raise ValueError(f"set_vehicle_parameters: motor_time_constants must be >= 0, got {tau.min()!r}")
+        m.body_mass[ids] = nominal.body_mass[ids] if mass is None else mass
+        m.body_inertia[ids] = nominal.body_inertia[ids] if inertia is None else inertia
+        mujoco.mj_setConst(m, mujoco.MjData(m))  # derived constants (invweight, subtree mass); own data kept
+        self._thrust_scale = scale
+        c = self.config
+        self._alpha = (motor_alpha(c.physics_dt, c.motor_time_constant) if tau is None
+                       else motor_alpha(c.physics_dt, tau)[:, None])  # float, or (n, 1) per drone
+        self._update_gain()
+
+    def _update_gain(self) -> None:
+        """Rotor gains = thrust scale with cut motors zeroed; None when every rotor is nominal and on."""
+        if self._thrust_scale is None and self._motor_on.all():
+            self._rotor_gain = None
+            return
+        gain = np.ones((self.n, 4)) if self._thrust_scale is None else self._thrust_scale.copy()
+        gain[~self._motor_on] = 0.0
+        self._rotor_gain = gain
 
     def reset(self, positions: np.ndarray, yaw: np.ndarray | float = 0.0, airborne: bool = True) -> None:
         """Restore the swarm to rest at ``positions`` (state reset; the model is never rebuilt).
@@ -379,6 +549,8 @@ class QuadrotorSwarm:
         rot = euler_to_matrix(0.0, 0.0, yaw)
         self._rot_d_t[:] = rot.transpose(0, 2, 1)
         self._thrust_des[:] = self.mass * GRAVITY
+        self._motor_on[:] = True
+        self._update_gain()
         self._thrust[:] = self.hover_rotor_thrust if airborne else 0.0
         self._command[:] = self._thrust
         self._contacts_on = not self.model.opt.disableflags & self._contact_bit
@@ -395,8 +567,11 @@ class QuadrotorSwarm:
             z_ref: ``(n,)`` or scalar altitude reference (m); altitude hold gives ``a_z``.
             yaw_ref: ``(n,)`` or scalar heading (rad).
         """
-        c = self.config
-        acc = np.empty((self.n, 3))
+        n, c = self.n, self.config
+        acc_xy = _real_array("acc_xy", acc_xy, ((n, 2),))
+        z_ref = _real_array("z_ref", z_ref, ((), (n,)))
+        yaw_ref = _real_array("yaw_ref", yaw_ref, ((), (n,)))
+        acc = np.empty((n, 3))
         acc[:, :2] = acc_xy
         acc[:, 2] = c.k_pz * (z_ref - self._qpos[:, 2]) - c.k_dz * self._qvel[:, 2]
         rot_d, thrust = self._convert(acc, yaw_ref, self.mass, GRAVITY, c.max_tilt)
@@ -409,19 +584,25 @@ class QuadrotorSwarm:
             attitude: ``(n, 4)`` quaternions w-x-y-z, or ``(n, 3)`` roll, pitch, yaw (rad, Z-Y-X order).
             thrust: ``(n,)`` collective thrust (N), applied along the current thrust axis.
         """
-        att = np.asarray(attitude, dtype=float)
-        if att.shape == (self.n, 4):
+        n = self.n
+        att = _real_array("attitude", attitude, ((n, 4), (n, 3)))
+        thrust = _real_array("thrust", thrust, ((), (n,)))
+        if att.shape == (n, 4):
+            norm = np.linalg.norm(att, axis=1)
+            if norm.min() < 1e-9:
+                raise ValueError(f"attitude quaternions must be non-zero; drones {np.flatnonzero(norm < 1e-9)[:10]} "
+                                 "are (0, 0, 0, 0); the swarm state is unchanged")
             rot_d = quat_to_matrix(att)
-        elif att.shape == (self.n, 3):
-            rot_d = euler_to_matrix(att[:, 0], att[:, 1], att[:, 2])
         else:
-            raise ValueError(f"attitude must be ({self.n}, 4) quaternions or ({self.n}, 3) roll-pitch-yaw, "
-                             f"got {att.shape}")
+            rot_d = euler_to_matrix(att[:, 0], att[:, 1], att[:, 2])
         self._run_attitude(rot_d, thrust)
 
     def step_rotor_thrusts(self, thrust: np.ndarray) -> None:
         """One control step with rotor thrust commands ``(n, 4)`` (N, clipped to ``[0, max_rotor_thrust]``)."""
+        thrust = _real_array("thrust", thrust, ((self.n, 4),))
         np.clip(thrust, 0.0, self.max_rotor_thrust, out=self._command)
+        if self._rotor_gain is not None:
+            self._command *= self._rotor_gain
         self._physics_steps(attitude=False)
 
     # --- the physics step (shared by all action types) -------------------------------------------------
@@ -448,19 +629,30 @@ class QuadrotorSwarm:
     def _physics_steps(self, attitude: bool) -> None:
         """``n_substeps`` physics steps: [attitude control + mixer ->] motor lag -> world wrench -> integrate.
 
-        The attitude loop re-reads R (``xmat``, refreshed after every integration) and Ω each step.
+        The attitude loop re-reads R (``xmat``, refreshed after every integration) and Ω each step. Rotor
+        gains (vehicle parameters, cut motors) scale the commands; ``external_force`` is added to the force.
+        A MuJoCo divergence restores the state of the step's start and raises :class:`SimulationUnstable`.
         """
         self._update_contacts()
         m, d = self.model, self.data
+        qpos, qvel, thrust0, command0 = self._saved
+        np.copyto(qpos, d.qpos)
+        np.copyto(qvel, d.qvel)
+        np.copyto(thrust0, self._thrust)
+        np.copyto(command0, self._command)
+        time0 = d.time
         integrate, refresh = self._integrate
         mixer, rot_d_t, rot, omega, thrust_des = self._mixer, self._rot_d_t, self._xmat, self._omega, self._thrust_des
         command, thrust, work, alpha = self._command, self._thrust, self._work, self._alpha
         body_map, wrench, wrench_flat, xfrc_columns = (self._body_wrench_map, self._wrench, self._wrench_flat,
                                                        self._xfrc_columns)
         drag = self.config.drag_coefficient
+        gain, external, force = self._rotor_gain, self._external, self._force
         for _ in range(self.n_substeps):
             if attitude:
                 mixer(rot_d_t, rot, omega, thrust_des, out=command)
+                if gain is not None:
+                    command *= gain
             np.subtract(command, thrust, out=work)
             work *= alpha
             thrust += work
@@ -468,6 +660,34 @@ class QuadrotorSwarm:
             np.matmul(rot, wrench, out=xfrc_columns)
             if drag > 0.0:
                 np.multiply(self._qvel[:, :3], -drag, out=self._drag)
-                self._xfrc[:, 0] += self._drag
+                force += self._drag
+            if external is not None:
+                force += external
             integrate(m, d)
             refresh(m, d)
+        warnings, (i, j, k) = self._warnings, self._divergence
+        if warnings[i] | warnings[j] | warnings[k]:
+            self._restore(time0)
+
+    def _restore(self, time0: float) -> None:
+        """Put back the state saved at the start of the control step and raise :class:`SimulationUnstable`."""
+        m, d = self.model, self.data
+        kind = next(w for w in DIVERGENCE_WARNINGS if self._warnings[w])
+        info = int(d.warning.lastinfo[kind])
+        first, stride = self._addresses[kind]
+        drone = (info - first) // stride
+        qpos, qvel, thrust0, command0 = self._saved
+        valid = bool(np.isfinite(qpos).all() and np.isfinite(qvel).all())
+        mujoco.mj_resetData(m, d)  # clears the warning counters too
+        d.qpos[:], d.qvel[:], d.time = qpos, qvel, time0
+        self._thrust[:], self._command[:] = thrust0, command0
+        what = kind.name.removeprefix("mjWARN_BAD").lower()
+        where = f"drone {drone}" if 0 <= drone < self.n else f"address {info}"
+        if not valid:  # set from outside between two steps: nothing good to go back to
+            raise SimulationUnstable(
+                f"MuJoCo simulation unstable: the state was already non-finite at t = {time0:.3f} s ({what}, "
+                f"{where}) before the control step (was MjData written directly?); call reset()")
+        mujoco.mj_step1(m, d)
+        raise SimulationUnstable(
+            f"MuJoCo simulation unstable: non-finite or huge {what} ({where}) during the control step from "
+            f"t = {time0:.3f} s; the state was restored to that time (check forces, thrusts, physics_dt)")

@@ -32,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="'mission': take-off, climb, aggregate, track (paper Fig. 5); 'aggregate': hover start")
     parser.add_argument("--seconds", type=float, default=120.0, help="flight duration in s (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="start positions and informed drones")
+    parser.add_argument("--control-hz", type=float, default=50.0,
+                        help="swarm-law rate in Hz (the attitude loop runs at the 200 Hz physics rate)")
     parser.add_argument("--out", default="results/fly", help="output folder (default: %(default)s)")
     parser.add_argument("--video", default=None, help="write an mp4 here (rendering slows the run down)")
     parser.add_argument("--fps", type=float, default=15.0, help="video frames per simulated second")
@@ -67,8 +69,11 @@ def run(args: argparse.Namespace) -> int:
     from herdsim.envs.flight import FlightMission, MissionConfig
 
     out = ensure_writable_dir(args.out)
+    from herdsim.envs.quadrotor import FlightConfig
+
+    physics = FlightConfig(n_drones=args.drones, control_dt=1.0 / args.control_hz)
     config = MissionConfig(n_drones=args.drones, controller=args.controller, flight=args.flight,
-                           seconds=args.seconds, seed=args.seed)
+                           seconds=args.seconds, seed=args.seed, physics=physics)
     mission = FlightMission(config)  # compiles the scene: errors (assets, config) surface before any output
     video = renderer = clock = None
     if args.video:

@@ -47,7 +47,7 @@ def test_composed_scene_names_and_counts():
     for kind in NAMED:
         start = 1 if kind == mujoco.mjtObj.mjOBJ_BODY else 0
         assert all(names(model, kind)[start:]), f"unnamed {kind.name} in the composed scene"
-    for kind, per_drone in ((mujoco.mjtObj.mjOBJ_BODY, 2), (mujoco.mjtObj.mjOBJ_JOINT, 1),
+    for kind, per_drone in ((mujoco.mjtObj.mjOBJ_BODY, 1), (mujoco.mjtObj.mjOBJ_JOINT, 1),
                             (mujoco.mjtObj.mjOBJ_SITE, 5), (mujoco.mjtObj.mjOBJ_SENSOR, 3)):
         found = [x for x in names(model, kind) if x and x.startswith("drone_")]
         assert len(found) == n * per_drone
@@ -58,7 +58,7 @@ def test_composed_scene_names_and_counts():
     assert model.nu == 0  # no actuators: thrust goes through xfrc_applied
     colliding = (model.geom_contype | model.geom_conaffinity) > 0
     drone_bodies = model.geom_bodyid[colliding & (model.geom_bodyid > 0)]
-    robot_bodies = [model.body(f"drone_{k}/quad").id for k in range(n)]
+    robot_bodies = [model.body(f"drone_{k}/").id for k in range(n)]
     np.testing.assert_array_equal(np.bincount(drone_bodies, minlength=model.nbody)[robot_bodies], 1)
     assert np.bincount(drone_bodies, minlength=model.nbody).sum() == n  # one collision geom per drone
     assert model.key("hover").qpos.shape == (7 * n,)
@@ -70,13 +70,13 @@ def test_dm_control_composition_copies_the_robot_file_per_drone():
     robot = mujoco.MjModel.from_xml_path(str(asset_path("quad/quad.xml")))
     scene = mujoco.MjModel.from_xml_string(compose_mjcf(n).to_xml_string())
     quad = robot.body("quad").id
+    assert scene.nbody == 1 + n  # the robot body is fused into its attachment frame
     for k in range(n):
-        body = scene.body(f"drone_{k}/quad").id
-        for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat"):
+        body = scene.body(f"drone_{k}/").id
+        for field in ("body_mass", "body_inertia", "body_iquat"):
             np.testing.assert_allclose(getattr(scene, field)[body], getattr(robot, field)[quad], err_msg=field)
-        frame = scene.body_parentid[body]
-        assert scene.body(frame).name == f"drone_{k}/" and scene.body_parentid[frame] == 0
-        assert scene.jnt_type[scene.body_jntadr[frame]] == mujoco.mjtJoint.mjJNT_FREE
+        assert scene.body_parentid[body] == 0
+        assert scene.jnt_type[scene.body_jntadr[body]] == mujoco.mjtJoint.mjJNT_FREE
         for kind in (mujoco.mjtObj.mjOBJ_GEOM, mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_SENSOR):
             mine = [x.removeprefix(f"drone_{k}/") for x in names(scene, kind) if x.startswith(f"drone_{k}/")]
             assert mine == names(robot, kind)
