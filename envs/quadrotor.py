@@ -50,8 +50,8 @@ import copy
 import functools
 import hashlib
 import importlib.metadata
-import marshal
 import logging
+import marshal
 import math
 import os
 from dataclasses import dataclass
@@ -182,8 +182,9 @@ def compose_mjcf(n_drones: int) -> mjcf.RootElement:
     Each copy is renamed ``drone_<k>`` so every element is prefixed ``drone_<k>/`` (``drone_7/imu``). A
     free joint must sit on a top-level body, and an attachment frame is one, so the robot's own free joint
     moves to the frame (the joint ``drone_<k>/root/``), and the compiler fuses the jointless robot body into
-    it: each drone is one body ``drone_<k>/`` holding the robot's geoms, sites and inertia. The robot's keyframe is replaced by one scene ``hover``
-    keyframe (drones on a square grid ``KEYFRAME_SPACING`` apart at the robot keyframe's pose).
+    it: each drone is one body ``drone_<k>/`` holding the robot's geoms, sites and inertia. The robot's
+    keyframe is replaced by one scene ``hover`` keyframe (drones on a square grid ``KEYFRAME_SPACING`` apart
+    at the robot keyframe's pose).
     """
     arena = mjcf.from_path(str(asset_path("scene.xml")))
     robot_hover = None
