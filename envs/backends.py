@@ -51,9 +51,10 @@ class Backend(Protocol):
         """``(low, high)`` float32 per-drone bounds of ``action_type``."""
         ...
 
-    def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> None:
+    def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> str | None:
         """Advance one control step under ``(n, k)`` commands; ``z_ref`` ``(n,)`` m is the altitude
-        reference of the acceleration action's altitude loop."""
+        reference of the acceleration action's altitude loop. Returns None, or why the simulation could not
+        be advanced (it diverged; the state is then that before the step)."""
         ...
 
     def crashed(self) -> np.ndarray:
@@ -161,14 +162,17 @@ class MuJoCoBackend:
 
     A drone crashes when its state is not finite, it is upside down, or it comes back below
     ``CRASH_HEIGHT`` above the floor after having flown. Terminated drones hold where they are: the
-    acceleration action hovers them in place, the others give them level hover thrust (QuadrotorSwarm
-    has no per-drone motor cut-off).
+    acceleration action hovers them in place (with zero horizontal command), the others give them level
+    hover thrust. When MuJoCo diverges, :meth:`apply` returns the reason and the state is that before the
+    step (:class:`herdsim.envs.quadrotor.SimulationUnstable`).
 
     Args:
         n: number of drones.
         control_dt: control step, s (an integer multiple of the physics step).
         max_acceleration: bound of each acceleration component, m/s².
         flight: physics and low-level control (``n_drones`` and ``control_dt`` are overridden).
+        wind: constant wind and gusts (:mod:`herdsim.envs.disturbances`), redrawn from each reset's generator.
+        vehicles: per-drone mass, inertia and motor randomisation, redrawn at each reset.
     """
 
     name = "mujoco"
@@ -179,10 +183,12 @@ class MuJoCoBackend:
     """m above the resting height at which a drone counts as having flown."""
 
     def __init__(
-        self, n: int, control_dt: float, max_acceleration: float = 4.0, flight: object = None
+        self, n: int, control_dt: float, max_acceleration: float = 4.0, flight: object = None,
+        wind: object = None, vehicles: object = None,
     ) -> None:
         from dataclasses import replace
 
+        from herdsim.envs.disturbances import VehicleRandomization, WindConfig, WindField
         from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm
 
         check_range("MuJoCoBackend", "n", n, 2)
@@ -198,13 +204,26 @@ class MuJoCoBackend:
         self._airborne = np.zeros(self.n, dtype=bool)
         self._hold = np.zeros(self.n)
         self._renderer = None
+        for name, value, kind in (("wind", wind, WindConfig), ("vehicles", vehicles, VehicleRandomization)):
+            if value is not None and not isinstance(value, kind):
+                raise ValueError(f"{name} must be a herdsim.envs.disturbances.{kind.__name__} or None, "
+                                 f"got {type(value).__name__}")
+        self.vehicles = vehicles
+        self.wind = None if wind is None else WindField(wind, self.n, self.swarm.control_dt)
 
     def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
+        from herdsim.envs.disturbances import apply_vehicles
+
         positions = np.asarray(positions, dtype=float)
         if positions.shape != (self.n, 3):
             raise ValueError(f"positions must have shape ({self.n}, 3); got {positions.shape}")
         airborne = bool(positions[:, 2].min() > self.ground + self.AIRBORNE_HEIGHT)
+        if self.vehicles is not None:
+            apply_vehicles(self.swarm, self.vehicles.sample(self.n, rng))
         self.swarm.reset(positions, yaw=0.0, airborne=airborne)
+        if self.wind is not None:
+            self.wind.reset(rng)
+            self.swarm.external_force = self.wind.force(self.swarm.velocities())
         self._frozen = np.zeros(self.n, dtype=bool)
         self._airborne = np.full(self.n, airborne)
         self._hold = self.swarm.positions()[:, 2]
@@ -229,19 +248,28 @@ class MuJoCoBackend:
             return np.zeros(4, np.float32), np.full(4, swarm.max_rotor_thrust, dtype=np.float32)
         raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
 
-    def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> None:
+    def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> str | None:
+        from herdsim.envs.quadrotor import SimulationUnstable
+
         swarm, frozen = self.swarm, self._frozen
-        if action_type == "acceleration":
-            acc = np.where(frozen[:, None], 0.0, action)
-            swarm.step_acceleration(acc, np.where(frozen, self._hold, z_ref))
-        elif action_type == "attitude":
-            attitude = np.where(frozen[:, None], 0.0, action[:, :3])
-            swarm.step_attitude(attitude, np.where(frozen, swarm.mass * GRAVITY, action[:, 3]))
-        elif action_type == "rotor_thrust":
-            swarm.step_rotor_thrusts(np.where(frozen[:, None], swarm.hover_rotor_thrust, action))
-        else:
-            raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
+        try:
+            if action_type == "acceleration":
+                acc = np.where(frozen[:, None], 0.0, action)
+                swarm.step_acceleration(acc, np.where(frozen, self._hold, z_ref))
+            elif action_type == "attitude":
+                attitude = np.where(frozen[:, None], 0.0, action[:, :3])
+                swarm.step_attitude(attitude, np.where(frozen, swarm.mass * GRAVITY, action[:, 3]))
+            elif action_type == "rotor_thrust":
+                swarm.step_rotor_thrusts(np.where(frozen[:, None], swarm.hover_rotor_thrust, action))
+            else:
+                raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
+        except SimulationUnstable as err:
+            return err.reason
         self._airborne |= swarm.positions()[:, 2] > self.ground + self.AIRBORNE_HEIGHT
+        if self.wind is not None:
+            self.wind.step()
+            swarm.external_force = self.wind.force(swarm.velocities())
+        return None
 
     def crashed(self) -> np.ndarray:
         p, v = self.swarm.positions(), self.swarm.velocities()

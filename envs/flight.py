@@ -15,21 +15,32 @@ Timeline of the ``mission`` flight (all times configurable):
                            ``track_distance`` m away; 1/5 of the drones are informed
 
 The ``aggregate`` flight starts with the swarm already hovering at altitude and only aggregates.
+
+Robustness (all optional, :class:`MissionConfig`): ``faults`` — a drone failing at ``t_f`` has its motors
+cut (it falls) and leaves the swarm law, which the survivors go on negotiating (``retain``), plus the
+network and sensing models of :mod:`herdsim.envs.faults`; ``wind`` — constant wind and gusts as drag forces
+(:mod:`herdsim.envs.disturbances`); ``vehicles`` — per-drone mass, inertia and motor randomisation. Metrics,
+collisions and the crash count cover the drones that have not failed; ``failed`` counts the others.
 """
 
 from __future__ import annotations
 
+import os
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from herdsim.controllers.base import SwarmController, SwarmState, check_choice, check_range
+from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.negotiation import NegotiationParams, stable_substeps
 from herdsim.controllers.registry import CONTROLLERS, make_controller
+from herdsim.controllers.sensing import SensingParams
 from herdsim.controllers.shepherding import ShepherdingController, ShepherdingParams
 from herdsim.envs import metrics
+from herdsim.envs.disturbances import VehicleRandomization, WindConfig, WindField, apply_vehicles
+from herdsim.envs.faults import FailureEvent, FailureSchedule, FaultConfig
 from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm
 from herdsim.envs.scenarios import Delayed, ToTarget, attachment_cloud, informed_mask
 
@@ -81,6 +92,12 @@ class MissionConfig:
     """Metrics and trajectory sampling period, s."""
     physics: FlightConfig = field(default_factory=FlightConfig)
     """Quadrotor physics and low-level control (its n_drones is overridden by ``n_drones``)."""
+    faults: FaultConfig | None = None
+    """Drone failures (motors cut: the drone falls), network and sensing faults (None: none)."""
+    wind: WindConfig | None = None
+    """Constant wind and gusts (None: still air)."""
+    vehicles: VehicleRandomization | None = None
+    """Per-drone randomisation of mass, inertia and motors (None: identical nominal drones)."""
 
     def __post_init__(self) -> None:
         owner = "MissionConfig"
@@ -100,6 +117,12 @@ class MissionConfig:
         check_range(owner, "max_acceleration", self.max_acceleration, 0.0, low_open=True)
         check_range(owner, "collision_distance", self.collision_distance, 0.0, low_open=True)
         check_range(owner, "record_every", self.record_every, 0.0, low_open=True)
+        for name, kind in (("physics", FlightConfig), ("faults", FaultConfig), ("wind", WindConfig),
+                           ("vehicles", VehicleRandomization)):
+            value = getattr(self, name)
+            if not (isinstance(value, kind) or (value is None and name != "physics")):
+                raise ValueError(f"{owner}.{name} = {value!r} is invalid: it must be a {kind.__name__}"
+                                 + ("" if name == "physics" else " or None"))
 
     @property
     def climb_end(self) -> float:
@@ -163,16 +186,30 @@ class FlightMission:
 
     def __init__(self, config: MissionConfig) -> None:
         self.config = config
-        self.swarm = QuadrotorSwarm(replace(config.physics, n_drones=config.n_drones))
+        n = config.n_drones
+        self.swarm = QuadrotorSwarm(replace(config.physics, n_drones=n))
         self.controller = flight_controller(config)
         self.rng = np.random.default_rng(config.seed)
         self.time = 0.0
         self.reference = None
         self.informed = None
-        self._start_xy = attachment_cloud(config.n_drones, config.start_spacing, self.rng)
-        self._batch = np.arange(config.n_drones) * config.batches // config.n_drones
+        self.alive = np.ones(n, dtype=bool)
+        """``(n,)`` bool, drones that have not failed (the swarm law and the metrics see only these)."""
+        self._start_xy = attachment_cloud(n, config.start_spacing, self.rng)
+        self._batch = np.arange(n) * config.batches // n
         self.rng.shuffle(self._batch)
         self._ground = None
+        self._law_on = False
+        self._fail_time = None
+        if config.faults is not None:
+            fault_rng = config.faults.rng()
+            self._fail_time = config.faults.schedule(n, fault_rng).failure_times(n)
+            if np.count_nonzero(np.isfinite(self._fail_time)) > n - 2:
+                raise ValueError(f"MissionConfig.faults: the failure schedule leaves fewer than 2 of {n} drones")
+            config.faults.equip(self.controller, fault_rng)
+        if config.vehicles is not None:
+            apply_vehicles(self.swarm, config.vehicles.sample(n, config.vehicles.rng()))
+        self.wind = None if config.wind is None else WindField(config.wind, n, self.swarm.control_dt)
 
     # --- episode ---------------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -184,18 +221,39 @@ class FlightMission:
         self._ground = self.swarm.positions()[:, 2].copy()
         self.time = 0.0
         self.reference, self.informed = None, None
+        self.alive[:] = True
+        self._law_on = False
+        if self.wind is not None:
+            self.wind.reset(cfg.wind.rng())
+            self.swarm.external_force = self.wind.force(self.swarm.velocities())
+        self._apply_failures()
         if airborne:
             self._start_swarm_law()
 
     def _horizontal_state(self) -> SwarmState:
+        """Planar state of the drones that have not failed."""
         p, v = self.swarm.positions(), self.swarm.velocities()
-        return SwarmState(p[:, :2].copy(), v[:, :2].copy(), self.time)
+        alive = self.alive
+        return SwarmState(p[alive, :2], v[alive, :2], self.time)
 
     def _start_swarm_law(self) -> None:
         state = self._horizontal_state()
         self.controller.reset(state)
         if hasattr(self.controller, "initialise"):
             self.controller.initialise(state, self.swarm.control_dt)
+        self._law_on = True
+
+    def _apply_failures(self) -> None:
+        """Drones due to fail by now: motors cut, out of the swarm law from the next control step on."""
+        if self._fail_time is None:
+            return
+        failing = self.alive & (self._fail_time <= self.time + 1e-9)
+        if not failing.any():
+            return
+        self.swarm.disable(failing)
+        if self._law_on and hasattr(self.controller, "retain"):
+            self.controller.retain(~failing[self.alive])
+        self.alive &= ~failing
 
     def _start_tracking(self) -> None:
         cfg = self.config
@@ -203,8 +261,9 @@ class FlightMission:
         start = centre.p_hat.mean(axis=0) if centre is not None else self._horizontal_state().positions.mean(0)
         self.reference = Delayed(ToTarget(start, start + np.array([cfg.track_distance, 0.0]),
                                           cfg.reference_speed), self.time)
-        k = max(1, round(cfg.informed_fraction * cfg.n_drones))
-        self.informed = informed_mask(k, cfg.n_drones, has_reference=True, rng=self.rng)
+        n_alive = int(self.alive.sum())
+        k = max(1, round(cfg.informed_fraction * n_alive))
+        self.informed = informed_mask(k, n_alive, has_reference=True, rng=self.rng)
         negotiator = getattr(self.controller, "negotiator", None)
         if negotiator is not None:
             negotiator.set_reference(self.reference, self.informed)
@@ -220,10 +279,15 @@ class FlightMission:
             acc = 1.0 * (self._start_xy - p[:, :2]) - 2.0 * v[:, :2]  # hold the take-off spot
             z_ref = climb_altitude_reference(cfg, self.time, self._batch, self._ground)
         else:
-            acc = self.controller(self._horizontal_state(), self.swarm.control_dt)
+            acc = np.zeros((cfg.n_drones, 2))
+            acc[self.alive] = self.controller(self._horizontal_state(), self.swarm.control_dt)
             z_ref = np.full(cfg.n_drones, cfg.altitude)
         self.swarm.step_acceleration(acc, z_ref)
         self.time += self.swarm.control_dt
+        if self.wind is not None:  # the drag force of the next step: wind and drone velocity now
+            self.wind.step()
+            self.swarm.external_force = self.wind.force(self.swarm.velocities())
+        self._apply_failures()
         phase_after = cfg.phase(self.time)
         if phase_before == "climb" and phase_after != "climb":
             self._start_swarm_law()
@@ -234,7 +298,7 @@ class FlightMission:
     def record(self) -> dict:
         """Scalar metrics now (horizontal swarm metrics in paper units + altitude and safety)."""
         cfg = self.config
-        p, v = self.swarm.positions(), self.swarm.velocities()
+        p, v = self.swarm.positions()[self.alive], self.swarm.velocities()[self.alive]
         centre = getattr(self.controller, "centre", None)
         herding = getattr(self.controller, "herding", None)
         law_on = cfg.phase(self.time) != "climb"
@@ -255,28 +319,32 @@ class FlightMission:
             altitude_max=float(p[:, 2].max()), min_distance_3d=metrics.min_pairwise_distance(p),
             tracking_error=float(np.linalg.norm(p[:, :2].mean(0) - p_ref)) if self.reference is not None
             else float("nan"),
-            crashed=int(self.crashed().sum()),
+            crashed=int((self.crashed() & self.alive).sum()),
         )
+        if self._fail_time is not None:
+            row["failed"] = int((~self.alive).sum())
         return row
 
     def collisions(self) -> np.ndarray:
-        """``(k, 2)`` drone pairs closer than the collision distance (3-D), i < j.
+        """``(k, 2)`` pairs of drones that have not failed closer than the collision distance (3-D), i < j.
 
         Uses the swarm law's own neighbour search when it has one: its planar distances, from the start of
         the control step, pick candidates within a margin of what a drone can move in one step; candidates
         are then checked in 3-D. A fresh k-d tree query otherwise.
         """
-        p = self.swarm.positions()
+        index = np.flatnonzero(self.alive)
+        p = self.swarm.positions()[index]
         graph = getattr(self.controller, "graph", None)
         if graph is None or graph.n != len(p):
-            return metrics.collision_pairs(p, self.config.collision_distance)
+            return index[metrics.collision_pairs(p, self.config.collision_distance)]
         close = (graph.distance < self.config.collision_distance + COLLISION_MARGIN) & (graph.i < graph.j)
         i, j = graph.i[close], graph.j[close]
         hit = np.linalg.norm(p[i] - p[j], axis=1) < self.config.collision_distance
-        return np.column_stack([i[hit], j[hit]])
+        return np.column_stack([index[i[hit]], index[j[hit]]])
 
     def crashed(self) -> np.ndarray:
-        """``(n,)`` drones that fell: below half the altitude once the climb is over, or flipped."""
+        """``(n,)`` drones that fell: below half the altitude once the climb is over, or flipped (failed
+        drones included: they fall by design)."""
         if self.config.phase(self.time) == "climb":
             return np.zeros(self.config.n_drones, dtype=bool)
         upright = self.swarm.rotation_matrices()[:, 2, 2]
@@ -349,6 +417,7 @@ def summarise(config: MissionConfig, log: FlightLog, sim_wall: float) -> dict:
                                                 if on)) if law_on.any() else float("nan"),
         "collisions": len(log.collisions),
         "crashed": int(log.rows[-1]["crashed"]),
+        "failed": int(log.rows[-1].get("failed", 0)),
         "m1_final": float(log.rows[-1]["m1"]),
         "m2_final": float(log.rows[-1]["m2"]),
     }
@@ -359,3 +428,61 @@ def summarise(config: MissionConfig, log: FlightLog, sim_wall: float) -> dict:
         summary["tracking_error_mean"] = float(np.mean(errors))
         summary["tracking_error_max"] = float(np.max(errors))
     return summary
+
+
+# --- configuration files -------------------------------------------------------------------------------
+NESTED = {
+    MissionConfig: {"physics": FlightConfig, "faults": FaultConfig, "wind": WindConfig,
+                    "vehicles": VehicleRandomization},
+    FaultConfig: {"comms": CommsParams, "sensing": SensingParams, "failures": FailureSchedule},
+}
+"""Fields holding another configuration object, built from a nested table."""
+
+
+def config_from_dict(kind: type, data: object, where: str | None = None) -> object:
+    """``kind(**data)`` with nested tables turned into their configuration objects (see :data:`NESTED`).
+
+    ``FailureSchedule`` is written as a list of ``{time, robots}`` tables. Unknown keys and values of the
+    wrong type raise ``ValueError`` naming the key (``where`` prefixes it, e.g. ``'MissionConfig.wind'``);
+    invalid values raise the configuration's own ``ValueError`` (field, value, what is allowed).
+    """
+    where = where or kind.__name__
+    if kind is FailureSchedule:
+        if not isinstance(data, list):
+            raise ValueError(f"{where} = {data!r} is invalid: give a list of {{time, robots}} tables")
+        return FailureSchedule(tuple(config_from_dict(FailureEvent, e, f"{where}[{k}]") for k, e in enumerate(data)))
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where} = {data!r} is invalid: give a table of {kind.__name__} options")
+    names = [f.name for f in fields(kind)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ValueError(f"{where}: unknown option(s) {unknown}: valid options are {names}")
+    nested = NESTED.get(kind, {})
+    values = {key: config_from_dict(nested[key], value, f"{where}.{key}") if key in nested and value is not None
+              else value for key, value in data.items()}
+    if kind is FailureEvent and "robots" in values:
+        values["robots"] = tuple(values["robots"])
+    try:
+        return kind(**values)
+    except TypeError as err:  # a missing required option
+        raise ValueError(f"{where}: {err}") from None
+
+
+def load_mission_config(path: str | os.PathLike) -> MissionConfig:
+    """A :class:`MissionConfig` from a TOML file (top-level keys: its fields; tables: ``[physics]``,
+    ``[faults]``, ``[faults.comms]``, ``[wind]``, ``[vehicles]``). Errors name the file and the problem."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        raise ValueError("TOML configuration files need Python 3.11 or later (tomllib)") from None
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"configuration file {str(path)!r} not found") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"configuration file {str(path)!r} is not valid TOML: {err}") from None
+    try:
+        return config_from_dict(MissionConfig, data)
+    except ValueError as err:
+        raise ValueError(f"configuration file {str(path)!r}: {err}") from None

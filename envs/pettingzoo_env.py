@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
@@ -84,16 +85,21 @@ class HerdParallelEnv(ParallelEnv):
     the floor after having flown), a collision (two drones within ``termination.collision_distance`` in
     3-D) or on leaving the arena (``termination.arena_radius``, ``termination.ceiling``);
     ``infos[agent]["termination_cause"]`` says which. All live drones are truncated after
-    ``episode_seconds`` (default: the task's, 30 / 60 / 60–90 s). The swarm metrics
+    ``episode_seconds`` (default: the task's, 30 / 60 / 60–90 s), with ``infos[agent]["truncation_reason"]
+    = "time_limit"``; if the MuJoCo simulation diverges, the step is undone and every live drone is truncated
+    with the reason there instead (last observation, zero reward). The swarm metrics
     (:func:`herdsim.envs.metrics.snapshot` of the live drones, undefined ones left out, plus ``alive``)
     are in ``infos[agent]["metrics"]`` on the last step (and every ``metrics_every`` steps if set).
 
     **Arguments**: the fields of :class:`~herdsim.envs.swarm_env.SwarmEnvConfig` as keywords — backend,
     n_drones, task, scenario, action_type, control_rate_hz, episode_seconds, seed, render_mode,
     render_size, max_acceleration, altitude, sensing_range, n_sectors, scale, negotiation, rewards,
-    termination, metrics_every, flight — or ``config=SwarmEnvConfig(...)`` (keywords override it).
-    Invalid values raise ``ValueError`` naming the field. ``render()`` returns an RGB array with
-    ``render_mode="rgb_array"`` (MuJoCo: the renderer of ``herdsim fly``; point mass: a top-down image).
+    termination, metrics_every, flight, wind, vehicles, invalid_actions — or ``config=SwarmEnvConfig(...)``
+    (keywords override it). Invalid values raise ``ValueError`` naming the field. Bad actions (unknown
+    agents, wrong shape or dtype, NaN / inf) raise ``ValueError`` naming the agent and change nothing;
+    ``invalid_actions="clip"`` replaces NaN by 0 and ±inf by the bound instead, with one warning.
+    ``render()`` returns an RGB array with ``render_mode="rgb_array"`` (MuJoCo: the renderer of
+    ``herdsim fly``; point mass: a top-down image).
 
     **Version history**: v0 — first release.
     """
@@ -133,18 +139,24 @@ class HerdParallelEnv(ParallelEnv):
                 {a: {**shared} for a in self.agents})
 
     def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
-        """Step all live drones at once; a live drone missing from ``actions`` gets the zero action."""
+        """Step all live drones at once; a live drone missing from ``actions`` gets the zero action.
+
+        Unknown agent names, an action of the wrong shape or dtype, NaN or inf raise ``ValueError`` naming
+        the agent, and nothing changes (see ``invalid_actions`` for replacing NaN / inf instead).
+        """
         if not self.agents:
             raise RuntimeError("step() called on an ended episode: call reset() first")
         core = self.core
         stacked = np.zeros((core.n, core.act_dim))
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict of agent name -> action, got {type(actions).__name__}")
         if actions:
-            unknown = set(actions) - set(self._index)
+            unknown = [a for a in actions if a not in self._index]
             if unknown:
-                raise ValueError(f"actions for unknown agents {sorted(unknown)}; agents are drone_0 … "
+                raise ValueError(f"actions for unknown agents {sorted(map(repr, unknown))}; agents are drone_0 … "
                                  f"drone_{core.n - 1}")
             index = [self._index[a] for a in actions]
-            stacked[index] = np.asarray(list(actions.values()), dtype=float).reshape(len(index), core.act_dim)
+            stacked[index] = self._stack_actions(actions)
         result = core.step(stacked)
         acting = self.agents
         idx = np.fromiter((self._index[a] for a in acting), dtype=np.int64, count=len(acting))
@@ -164,6 +176,26 @@ class HerdParallelEnv(ParallelEnv):
         terminations = dict(zip(acting, terminated, strict=True))
         self.agents = [] if truncated else [a for a, done in zip(acting, terminated, strict=True) if not done]
         return obs, rewards, terminations, dict.fromkeys(acting, truncated), infos
+
+    def _stack_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
+        """``(len(actions), act_dim)`` array of the per-agent actions; ``ValueError`` naming a bad one."""
+        k = self.core.act_dim
+        try:
+            arr = np.asarray(list(actions.values()))
+        except ValueError:  # ragged: find the culprit below
+            arr = None
+        if arr is not None and arr.dtype.kind in "iuf" and arr.shape == (len(actions), k):
+            return arr
+        for agent, value in actions.items():
+            try:
+                one = np.asarray(value)
+            except ValueError as err:
+                raise ValueError(f"action of {agent!r} is not a numeric array: {err}") from None
+            if one.dtype.kind not in "iuf":
+                raise ValueError(f"action of {agent!r} must hold real numbers (int or float), got dtype {one.dtype}")
+            if one.shape != (k,):
+                raise ValueError(f"action of {agent!r} must have shape ({k},), got {one.shape}")
+        raise ValueError(f"actions must each be a ({k},) array of real numbers")  # mixed dtypes, e.g. objects
 
     def state(self) -> np.ndarray:
         return self.core.state()

@@ -12,6 +12,11 @@ neighbours and roles, and assembles observations and rewards. The API classes on
     obs, info = core.reset(np.random.default_rng(0))
     step = core.step(actions)                    # StepResult with obs, reward, terms, terminated, ...
 
+Bad actions (wrong shape, non-real dtype, NaN or inf) raise ``ValueError`` before anything changes;
+with ``invalid_actions="clip"`` non-finite entries are replaced instead (NaN → 0, ±inf → the bound) with
+one warning per environment. If the MuJoCo simulation diverges, the step is undone and the episode is
+truncated with ``info["truncation_reason"]`` saying why (``"time_limit"`` at the normal end).
+
 Order of one step (this makes the scripted shepherding policy, reading only observations, act exactly
 as :class:`~herdsim.controllers.shepherding.ShepherdingController` does from the full state): the
 observation at time t already contains the negotiation step from t to t + dt over the graph at t.
@@ -20,6 +25,7 @@ observation at time t already contains the negotiation step from t to t + dt ove
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -32,6 +38,7 @@ from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout,
 from herdsim.controllers.policies import SwarmView
 from herdsim.envs import metrics
 from herdsim.envs.backends import ACTION_TYPES, Backend, PointMassBackend
+from herdsim.envs.disturbances import VehicleRandomization, WindConfig
 from herdsim.envs.scenarios import SCENARIOS
 from herdsim.envs.tasks import (
     REWARD_TERMS,
@@ -47,6 +54,9 @@ from herdsim.envs.tasks import (
 
 BACKENDS = ("pointmass", "mujoco")
 RENDER_MODES = (None, "rgb_array")
+INVALID_ACTIONS = ("raise", "clip")
+TIME_LIMIT = "time_limit"
+"""``truncation_reason`` of an episode that reached ``episode_seconds``."""
 STATE_PER_DRONE = 11
 """Entries of :meth:`SwarmCore.state` per drone: p − c (2), v (3), z − z_ref (1), p̂ − p (2),
 v̂ − v (2), alive (1); followed by the target velocity (2) and the elapsed fraction of the episode (1)."""
@@ -100,6 +110,13 @@ class SwarmEnvConfig:
     """Add ``metrics.snapshot`` to the infos every this many steps (0: only at the episode's end)."""
     flight: Any = None
     """MuJoCo backend only: a ``herdsim.envs.quadrotor.FlightConfig`` (None: its defaults)."""
+    wind: WindConfig | None = None
+    """MuJoCo backend only: constant wind and gusts, redrawn from the episode's generator at each reset."""
+    vehicles: VehicleRandomization | None = None
+    """MuJoCo backend only: per-drone mass, inertia and motor randomisation, redrawn at each reset."""
+    invalid_actions: str = "raise"
+    """Actions with NaN or inf: 'raise' (ValueError, nothing changes) or 'clip' (NaN → 0, ±inf → the
+    bound, one warning). Out-of-bounds finite values are always clipped to the action box."""
 
     def __post_init__(self) -> None:
         owner = "SwarmEnvConfig"
@@ -142,8 +159,14 @@ class SwarmEnvConfig:
             if not isinstance(getattr(self, name), kind):
                 got = type(getattr(self, name)).__name__
                 raise ValueError(f"{owner}.{name} must be a {kind.__name__}, got {got}")
-        if self.flight is not None and self.backend != "mujoco":
-            raise ValueError(f"{owner}.flight is only used with backend='mujoco'")
+        for name, kind in (("wind", WindConfig), ("vehicles", VehicleRandomization)):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, kind):
+                raise ValueError(f"{owner}.{name} must be a {kind.__name__} or None, got {type(value).__name__}")
+        for name in ("flight", "wind", "vehicles"):
+            if getattr(self, name) is not None and self.backend != "mujoco":
+                raise ValueError(f"{owner}.{name} is only used with backend='mujoco'")
+        check_choice(owner, "invalid_actions", self.invalid_actions, INVALID_ACTIONS)
 
     @classmethod
     def from_kwargs(cls, config: SwarmEnvConfig | None = None, **kwargs: Any) -> SwarmEnvConfig:
@@ -181,7 +204,7 @@ def make_backend(config: SwarmEnvConfig) -> Backend:
     from herdsim.envs.backends import MuJoCoBackend
 
     return MuJoCoBackend(config.n_drones, config.control_dt, config.max_acceleration * config.scale,
-                         config.flight)
+                         config.flight, wind=config.wind, vehicles=config.vehicles)
 
 
 def live_graph(positions: np.ndarray, alive: np.ndarray, radius: float) -> NeighbourGraph:
@@ -266,6 +289,9 @@ class SwarmCore:
         self._los: NeighbourGraph | None = None
         self.context: StepContext | None = None
         """The last step's arrays (positions, graphs, terminations), for diagnostics and benchmarks."""
+        self._obs: np.ndarray | None = None
+        self._ended: str | None = None
+        self._warned_invalid = False
 
     @property
     def act_dim(self) -> int:
@@ -314,27 +340,27 @@ class SwarmCore:
         if self.negotiator.params.init_time > 0:
             self.negotiator.initialise(graph, 0.0, self.dt)
         obs = self._observe(graph, self._altitude_error())
+        self._obs, self._ended = obs, None
         return obs, self._episode_info(force=False)
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Advance one control step under ``(n, act_dim)`` actions (clipped to the bounds; rows of dead
-        drones ignored)."""
+        drones ignored). Bad actions raise ``ValueError`` and change nothing (see the module docstring)."""
         if self.episode is None:
             raise RuntimeError("SwarmCore.step called before reset()")
+        if self._ended is not None:
+            raise RuntimeError(f"the episode was truncated ({self._ended}); call reset() first")
         c = self.config
-        action = np.asarray(actions, dtype=float)
-        if action.shape != (self.n, self.act_dim):
-            raise ValueError(f"actions must have shape ({self.n}, {self.act_dim}); got {action.shape}")
-        if not np.isfinite(action[self.alive]).all():
-            raise ValueError("actions contain NaN or inf")
-        action = np.clip(action, self.action_low, self.action_high)
+        action = np.clip(self._checked_actions(actions), self.action_low, self.action_high)
         action[~self.alive] = 0.0
         if c.action_type == "acceleration":
             gate = self.task.horizontal_gate(self._positions[:, 2], c.altitude, self.ground)
             action = np.where(gate[:, None], action, 0.0) * c.scale
         z_ref = self.task.altitude_reference(self.time, self.episode, c.altitude)
         velocity_before = self._velocities[:, :2]
-        self.backend.apply(action, c.action_type, z_ref * c.scale)
+        unstable = self.backend.apply(action, c.action_type, z_ref * c.scale)
+        if unstable is not None:
+            return self._truncate(unstable)
         self.time = self.steps * self.dt + self.dt
         self.steps += 1
         self._read_state()
@@ -361,7 +387,47 @@ class SwarmCore:
         reward = np.sum(list(terms.values()), axis=0)
         truncated = self.steps >= self.max_steps
         ended = truncated or not self.alive.any()
-        return StepResult(obs, reward, terms, acted, terminated, causes, truncated, self._episode_info(ended))
+        self._obs = obs
+        info = self._episode_info(ended)
+        if truncated:
+            info["truncation_reason"] = TIME_LIMIT
+        return StepResult(obs, reward, terms, acted, terminated, causes, truncated, info)
+
+    def _checked_actions(self, actions: object) -> np.ndarray:
+        """``(n, act_dim)`` float copy of ``actions``; ``ValueError`` naming the problem (nothing changed)."""
+        n, k = self.n, self.act_dim
+        try:
+            arr = np.asarray(actions)
+        except ValueError as err:  # ragged nested sequences
+            raise ValueError(f"actions are not a numeric ({n}, {k}) array: {err}") from None
+        if arr.dtype.kind not in "iuf":
+            raise ValueError(f"actions must hold real numbers (int or float), got dtype {arr.dtype}")
+        if arr.shape != (n, k):
+            raise ValueError(f"actions must have shape ({n}, {k}); got {arr.shape}")
+        action = arr.astype(float)
+        bad = self.alive & ~np.isfinite(action).all(axis=1)
+        if bad.any():
+            names = [f"drone_{i}" for i in np.flatnonzero(bad)[:10]]
+            if self.config.invalid_actions == "raise":
+                raise ValueError(f"actions contain NaN or inf for {names}; nothing was changed "
+                                 "(invalid_actions='clip' replaces them instead)")
+            if not self._warned_invalid:
+                self._warned_invalid = True
+                warnings.warn(f"actions contain NaN or inf (first for {names}): NaN is replaced by 0 and inf by "
+                              "the action bound (invalid_actions='clip'; warned once)", RuntimeWarning,
+                              stacklevel=4)
+            action = np.nan_to_num(action, nan=0.0)
+        return action
+
+    def _truncate(self, reason: str) -> StepResult:
+        """End the episode without a step (the backend could not advance): last observation, zero reward."""
+        self._ended = reason
+        zeros = np.zeros(self.n)
+        none = np.zeros(self.n, dtype=bool)
+        info = self._episode_info(force=True)
+        info["truncation_reason"] = reason
+        return StepResult(self._obs, zeros, {name: zeros.copy() for name in REWARD_TERMS}, self.alive.copy(), none,
+                          {cause: none.copy() for cause in TERMINATION_CAUSES}, True, info)
 
     # ------------------------------------------------------------------------------------------------
 

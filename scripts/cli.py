@@ -19,6 +19,7 @@ import importlib.util
 import logging
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 # sub-command → module with ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS = {
@@ -35,10 +36,17 @@ class UserError(Exception):
     """A problem with what the user asked for: reported in one line, exit status 2."""
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line (no usage block), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="herdsim", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="herdsim", description=__doc__.split("\n\n")[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for name, (module, help_text) in COMMANDS.items():
         if importlib.util.find_spec(module) is None:  # a sub-command whose module is not installed
             continue
@@ -50,15 +58,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help (0), or a usage error already reported in one line (2)
+        return int(stop.code or 0)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(message)s")
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
     except (UserError, ValueError, FileNotFoundError, PermissionError, OSError) as err:
         if args.verbose:
             raise
-        print(f"herdsim {args.command}: error: {err}", file=sys.stderr)
+        print(f"herdsim {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
+    except RuntimeError as err:  # a diverging simulation or no working renderer: why, in one line
+        from herdsim.envs.quadrotor import SimulationUnstable
+        from herdsim.envs.rendering import RenderingUnavailableError
+
+        if args.verbose or not isinstance(err, (SimulationUnstable, RenderingUnavailableError)):
+            raise
+        print(f"herdsim {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)
+        return 1 if isinstance(err, SimulationUnstable) else 2
     except KeyboardInterrupt:
         print(f"herdsim {args.command}: interrupted; results written so far are kept", file=sys.stderr)
         return 130

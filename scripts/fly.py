@@ -26,14 +26,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from herdsim.controllers.registry import CONTROLLERS
     from herdsim.envs.flight import FLIGHTS
 
-    parser.add_argument("--drones", type=int, default=50, help="number of quadrotors (default: %(default)s)")
-    parser.add_argument("--controller", default="shepherding", choices=list(CONTROLLERS), help="swarm law")
-    parser.add_argument("--flight", default="mission", choices=FLIGHTS,
+    parser.add_argument("--config", default=None, metavar="TOML",
+                        help="MissionConfig options from a TOML file (tables [physics], [faults], [faults.comms], "
+                             "[wind], [vehicles]); the flags below override it")
+    parser.add_argument("--drones", type=int, default=None, help="number of quadrotors (default: 50)")
+    parser.add_argument("--controller", default=None, choices=list(CONTROLLERS),
+                        help="swarm law (default: shepherding)")
+    parser.add_argument("--flight", default=None, choices=FLIGHTS,
                         help="'mission': take-off, climb, aggregate, track (paper Fig. 5); 'aggregate': hover start")
-    parser.add_argument("--seconds", type=float, default=120.0, help="flight duration in s (default: %(default)s)")
-    parser.add_argument("--seed", type=int, default=0, help="start positions and informed drones")
-    parser.add_argument("--control-hz", type=float, default=50.0,
-                        help="swarm-law rate in Hz (the attitude loop runs at the 200 Hz physics rate)")
+    parser.add_argument("--seconds", type=float, default=None, help="flight duration in s (default: 120)")
+    parser.add_argument("--seed", type=int, default=None, help="start positions and informed drones (default: 0)")
+    parser.add_argument("--control-hz", type=float, default=None,
+                        help="swarm-law rate in Hz (default: 50; the attitude loop runs at the 200 Hz physics rate)")
     parser.add_argument("--out", default="results/fly", help="output folder (default: %(default)s)")
     parser.add_argument("--video", default=None, help="write an mp4 here (rendering slows the run down)")
     parser.add_argument("--fps", type=float, default=15.0, help="video frames per simulated second")
@@ -66,14 +70,17 @@ class CsvLog:
 
 
 def run(args: argparse.Namespace) -> int:
-    from herdsim.envs.flight import FlightMission, MissionConfig
+    from dataclasses import replace
+
+    from herdsim.envs.flight import FlightMission, MissionConfig, load_mission_config
 
     out = ensure_writable_dir(args.out)
-    from herdsim.envs.quadrotor import FlightConfig
-
-    physics = FlightConfig(n_drones=args.drones, control_dt=1.0 / args.control_hz)
-    config = MissionConfig(n_drones=args.drones, controller=args.controller, flight=args.flight,
-                           seconds=args.seconds, seed=args.seed, physics=physics)
+    base = load_mission_config(args.config) if args.config else MissionConfig()
+    given = {name: value for name, value in (("n_drones", args.drones), ("controller", args.controller),
+                                             ("flight", args.flight), ("seconds", args.seconds), ("seed", args.seed))
+             if value is not None}
+    physics = base.physics if args.control_hz is None else replace(base.physics, control_dt=1.0 / args.control_hz)
+    config = replace(base, physics=physics, **given)
     mission = FlightMission(config)  # compiles the scene: errors (assets, config) surface before any output
     video = renderer = clock = None
     if args.video:
@@ -98,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     log_csv = CsvLog(out / "metrics.csv")
     try:
         with tqdm(total=round(config.seconds / mission.swarm.control_dt), unit="step",
-                  desc=f"{args.drones} drones, {args.controller}") as bar:
+                  desc=f"{config.n_drones} drones, {config.controller}") as bar:
             log = mission.run(progress=lambda k, total: bar.update(1), on_step=grab if video else None,
                               on_record=log_csv)
     except BaseException:
