@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= results
 
-.PHONY: fly test test-all repro perf lint system-deps clean
+.PHONY: fly test test-all repro perf soak lint system-deps clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +38,9 @@ repro: $(STAMP)
 
 perf: $(STAMP)
 	$(BIN)/herdsim perf all
+
+soak: $(STAMP)
+	$(BIN)/python -m herdsim.scripts.soak
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
