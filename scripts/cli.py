@@ -65,7 +65,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(message)s")
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
-    except (UserError, ValueError, FileNotFoundError, PermissionError, OSError) as err:
+    except (UserError, ValueError, ImportError, OSError) as err:
         if args.verbose:
             raise
         print(f"herdsim {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)

@@ -1,0 +1,181 @@
+"""Learned policies behind the batched policy interface: a small MLP actor from a weights-only checkpoint.
+
+A checkpoint is one ``torch.save`` file holding only tensors and plain values (the format tag, the layer
+sizes, the activation, the observation normaliser and the ``state_dict``), read back with
+``torch.load(..., weights_only=True)``: loading never unpickles arbitrary objects, so a checkpoint from
+anywhere is safe to open. Evaluation needs torch but not the training library.
+
+    policy = load_policy("assets/policies/ppo_aggregate.pt")     # or load_policy(SHIPPED["ppo"])
+    policy.reset(core.view())
+    actions = policy(obs)                                         # (n, obs_dim) -> (n, act_dim) float32
+
+The actor is the deterministic part of a Gaussian policy: normalise the observation with fixed running
+statistics, ``z = clip((obs − mean) / sqrt(var + eps), ±clip)``, then an MLP to the action mean. The env
+clips actions to its box.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from herdsim.controllers.base import check_choice, check_range
+from herdsim.controllers.policies import SwarmView
+
+FORMAT = "herdsim-mlp-actor/1"
+"""Format tag stored in every checkpoint; loading refuses files without it."""
+
+ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU}
+"""Hidden-layer activations by name."""
+
+SHIPPED: dict[str, str] = {"ppo": "ppo_aggregate.pt"}
+"""Policies shipped in ``herdsim.assets/policies``: registry name → file name."""
+
+
+class MLPActor(nn.Module):
+    """Observation normaliser plus an MLP from the normalised observation to the action mean.
+
+    Args:
+        obs_dim: length of one drone's observation.
+        act_dim: length of one drone's action.
+        hidden: widths of the hidden layers.
+        activation: a key of :data:`ACTIVATIONS`.
+        obs_clip: bound of the normalised observation.
+        obs_eps: added to the variance before the square root.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (64, 64), activation: str = "tanh",
+                 obs_clip: float = 10.0, obs_eps: float = 1e-8) -> None:
+        super().__init__()
+        check_range("MLPActor", "obs_dim", obs_dim, 1)
+        check_range("MLPActor", "act_dim", act_dim, 1)
+        check_choice("MLPActor", "activation", activation, tuple(ACTIVATIONS))
+        check_range("MLPActor", "obs_clip", obs_clip, 0.0, low_open=True)
+        check_range("MLPActor", "obs_eps", obs_eps, 0.0)
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.hidden, self.activation = [int(h) for h in hidden], activation
+        self.obs_clip, self.obs_eps = float(obs_clip), float(obs_eps)
+        sizes = [self.obs_dim, *self.hidden]
+        layers: list[nn.Module] = []
+        for a, b in itertools.pairwise(sizes):
+            layers += [nn.Linear(a, b), ACTIVATIONS[activation]()]
+        layers.append(nn.Linear(sizes[-1], self.act_dim))
+        self.net = nn.Sequential(*layers)
+        self.register_buffer("obs_mean", torch.zeros(self.obs_dim))
+        self.register_buffer("obs_var", torch.ones(self.obs_dim))
+
+    @property
+    def linear_layers(self) -> list[nn.Linear]:
+        """The affine layers in order (hidden layers, then the output layer)."""
+        return [m for m in self.net if isinstance(m, nn.Linear)]
+
+    def normalise(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim)`` raw → normalised and clipped observations."""
+        z = (obs - self.obs_mean) / torch.sqrt(self.obs_var + self.obs_eps)
+        return torch.clamp(z, -self.obs_clip, self.obs_clip)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(..., obs_dim)`` raw observations → ``(..., act_dim)`` action means."""
+        return self.net(self.normalise(obs))
+
+    def n_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+
+def save_actor(actor: MLPActor, path: str | os.PathLike, **info: Any) -> Path:
+    """Write ``actor`` as a weights-only checkpoint (atomically).
+
+    Args:
+        actor: the actor.
+        path: destination ``.pt`` file.
+        **info: extra plain values (str, int, float, bool, lists, dicts of those) stored under ``"info"``.
+
+    Returns:
+        The path written.
+    """
+    from herdsim.envs.io import atomic_path
+
+    payload = {
+        "format": FORMAT, "obs_dim": actor.obs_dim, "act_dim": actor.act_dim, "hidden": list(actor.hidden),
+        "activation": actor.activation, "obs_clip": actor.obs_clip, "obs_eps": actor.obs_eps,
+        "state_dict": {k: v.detach().cpu().clone() for k, v in actor.state_dict().items()}, "info": info,
+    }
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+    return Path(path)
+
+
+def load_actor(path: str | os.PathLike) -> tuple[MLPActor, dict[str, Any]]:
+    """Read a checkpoint written by :func:`save_actor` without unpickling arbitrary objects.
+
+    Returns:
+        ``(actor in eval mode, info dict)``.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not a herdsim actor checkpoint, or weights that do not fit the stored sizes.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no policy checkpoint at {str(path)!r}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises UnpicklingError, RuntimeError, EOFError, ... for bad files
+        raise ValueError(f"{str(path)!r} is not a weights-only torch checkpoint: {err}") from err
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise ValueError(f"{str(path)!r} is not a herdsim actor checkpoint (format {found!r}, "
+                         f"expected {FORMAT!r})")
+    actor = MLPActor(payload["obs_dim"], payload["act_dim"], payload["hidden"], payload["activation"],
+                     payload["obs_clip"], payload["obs_eps"])
+    try:
+        actor.load_state_dict(payload["state_dict"], strict=True)
+    except RuntimeError as err:
+        raise ValueError(f"{str(path)!r}: the weights do not match the stored layer sizes: {err}") from err
+    return actor.eval(), dict(payload.get("info", {}))
+
+
+def shipped_path(name: str) -> Path:
+    """Path of a shipped checkpoint by registry name (a key of :data:`SHIPPED`)."""
+    check_choice("shipped policy", "name", name, tuple(SHIPPED))
+    return Path(str(resources.files("herdsim.assets").joinpath("policies", SHIPPED[name])))
+
+
+class LearnedPolicy:
+    """A learned actor with the batched policy call shape (reads the local observation only).
+
+    Args:
+        actor: the actor network.
+        name: label in tables and figures.
+        info: the checkpoint's stored info (training settings), kept for reports.
+    """
+
+    def __init__(self, actor: MLPActor, name: str = "learned", info: dict[str, Any] | None = None) -> None:
+        self.actor = actor.eval()
+        self.name = name
+        self.info = dict(info or {})
+
+    def reset(self, view: SwarmView | None = None) -> None:
+        """Stateless (a feed-forward actor)."""
+
+    @torch.no_grad()
+    def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
+        """``(n, obs_dim)`` observations → ``(n, act_dim)`` float32 action means."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != self.actor.obs_dim:
+            raise ValueError(f"observations must have shape (n, {self.actor.obs_dim}); got {obs.shape}")
+        return self.actor(torch.from_numpy(obs)).numpy().astype(np.float32, copy=False)
+
+
+def load_policy(path: str | os.PathLike, name: str | None = None) -> LearnedPolicy:
+    """:class:`LearnedPolicy` from a checkpoint file (``name`` defaults to the file's stem)."""
+    actor, info = load_actor(path)
+    return LearnedPolicy(actor, name or Path(path).stem, info)

@@ -1,0 +1,714 @@
+"""The benchmark harness: any policy, the same scenarios, seeds and metrics, one table.
+
+A grid is policies × tasks × scenarios × swarm sizes × seeds × backends; each cell runs one episode of
+the env core (:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy with the batched policy call
+shape (scripted and learned alike) and yields one flat row: the swarm metrics at the episode's end, the
+settle time, the tracking error, the collisions, the return and the wall time.
+
+    grid = Grid(policies=("shepherding", "ppo"), sizes=(20,), seeds=tuple(range(20)))
+    report = run_grid(grid, "results/bench")              # resumable; processes on all cores
+    board = leaderboard(report.rows, grid)                # means with 95 % t-intervals over seeds
+    print(leaderboard_markdown(board))
+
+Rows are appended to ``results.csv`` (flushed per row) as cells finish, and ``results.json`` (the
+options and every row) is rewritten atomically after each; rerunning the same grid into the same folder
+skips the cells already there, so a killed run loses at most the cells in flight. Results made under
+other episode options are refused rather than mixed.
+
+Policies by name (:func:`make_policy`): the scripted ``shepherding``, ``olfati``, ``earlier_law``,
+``random`` (uniform in the action box), ``idle`` (zero acceleration: the do-nothing floor), the shipped
+learned ``ppo``, and ``learned:<path>`` for any actor checkpoint of :mod:`herdsim.controllers.learned`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import math
+import os
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field, fields
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from herdsim.controllers.base import check_choice, check_range
+from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView
+from herdsim.envs import metrics
+from herdsim.envs.io import ensure_writable_dir, write_json
+from herdsim.envs.scenarios import SCENARIOS
+from herdsim.envs.swarm_env import BACKENDS, SwarmCore, SwarmEnvConfig
+from herdsim.envs.tasks import TASKS
+
+BASE_POLICIES = (*SCRIPTED_POLICIES, "random", "idle", "ppo")
+"""Policy names :func:`make_policy` knows; ``learned:<path>`` loads any actor checkpoint."""
+
+LEARNED_PREFIX = "learned:"
+
+DEFAULT_SCENARIO = "default"
+"""How a cell without a scenario (the task's default layout) is written in keys and tables."""
+
+KEY_FIELDS = ("policy", "task", "scenario", "n", "seed", "backend")
+"""The fields that identify a cell."""
+
+RESULT_FIELDS = (
+    "return", "m1", "m2", "m3", "components", "void", "min_distance", "min_distance_episode", "collisions",
+    "lost", "alive", "success", "fragmented", "settle_time", "tracking_error", "tracking_error_mean",
+    "negotiation_pos_error", "steps", "sim_seconds", "wall_s",
+)
+"""Per-cell results, in column order (see :func:`run_cell` for their meaning)."""
+
+ROW_FIELDS = ("key", *KEY_FIELDS, *RESULT_FIELDS)
+"""Columns of ``results.csv``."""
+
+FORMAT = "herdsim-bench/1"
+
+
+# ------------------------------------------------------------------------------------------------
+# the grid
+
+
+@dataclass(frozen=True)
+class EpisodeOptions:
+    """Settings shared by every cell of a grid; results made under other options are not comparable."""
+
+    episode_seconds: float | None = None
+    """Episode length in s (None: each task's default, e.g. 30 s for aggregate)."""
+    control_rate_hz: float = 50.0
+    """Control steps per second (the rate the policies act at)."""
+    sample_seconds: float = 0.5
+    """Interval of the metric samples behind the settle time and the tracking error, s."""
+    settle_tolerance: float = 0.05
+    """Settle time: first time after which M2 stays within this fraction of its final value."""
+
+    def __post_init__(self) -> None:
+        owner = "EpisodeOptions"
+        if self.episode_seconds is not None:
+            check_range(owner, "episode_seconds", self.episode_seconds, 0.0, low_open=True)
+        check_range(owner, "control_rate_hz", self.control_rate_hz, 0.0, 1000.0, low_open=True)
+        check_range(owner, "sample_seconds", self.sample_seconds, 0.0, low_open=True)
+        check_range(owner, "settle_tolerance", self.settle_tolerance, 0.0, 1.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One episode of the grid: a policy on one task, layout, swarm size, seed and backend."""
+
+    policy: str
+    task: str
+    scenario: str | None
+    n: int
+    seed: int
+    backend: str
+
+    @property
+    def key(self) -> str:
+        """Stable identity, e.g. ``shepherding|aggregate|default|n=20|seed=3|pointmass``."""
+        scenario = self.scenario or DEFAULT_SCENARIO
+        return f"{self.policy}|{self.task}|{scenario}|n={self.n}|seed={self.seed}|{self.backend}"
+
+    def config(self, options: EpisodeOptions, **overrides: Any) -> SwarmEnvConfig:
+        """The environment configuration of this cell."""
+        return SwarmEnvConfig(backend=self.backend, n_drones=self.n, task=self.task, scenario=self.scenario,
+                              episode_seconds=options.episode_seconds,
+                              control_rate_hz=options.control_rate_hz, **overrides)
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Policies × tasks × scenarios × sizes × seeds × backends, plus the shared episode options."""
+
+    policies: tuple[str, ...] = ("shepherding", "olfati", "earlier_law", "ppo")
+    """Policy names (see :func:`make_policy`)."""
+    tasks: tuple[str, ...] = ("aggregate",)
+    """Keys of :data:`herdsim.envs.tasks.TASKS`."""
+    scenarios: tuple[str | None, ...] = (None,)
+    """Keys of :data:`herdsim.envs.scenarios.SCENARIOS`, or None for the task's default layout."""
+    sizes: tuple[int, ...] = (20,)
+    """Swarm sizes n."""
+    seeds: tuple[int, ...] = tuple(range(5))
+    """Episode seeds (the same seed gives every policy the same start)."""
+    backends: tuple[str, ...] = ("pointmass",)
+    """Physics backends."""
+    options: EpisodeOptions = field(default_factory=EpisodeOptions)
+    """Settings shared by every cell."""
+
+    def __post_init__(self) -> None:
+        owner = "Grid"
+        for name in ("policies", "tasks", "scenarios", "sizes", "seeds", "backends"):
+            value = tuple(dict.fromkeys(getattr(self, name)))  # de-duplicated, order kept
+            if not value:
+                raise ValueError(f"{owner}.{name} is empty: give at least one value")
+            object.__setattr__(self, name, value)
+        for policy in self.policies:
+            check_policy_name(policy)
+        for task in self.tasks:
+            check_choice(owner, "tasks", task, tuple(TASKS))
+        for scenario in self.scenarios:
+            if scenario is not None:
+                check_choice(owner, "scenarios", scenario, tuple(SCENARIOS))
+        for backend in self.backends:
+            check_choice(owner, "backends", backend, BACKENDS)
+        for name, low in (("sizes", 2), ("seeds", 0)):
+            for value in getattr(self, name):
+                if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                    raise ValueError(f"{owner}.{name} holds {value!r}: every entry must be an integer "
+                                     f">= {low}")
+        if not isinstance(self.options, EpisodeOptions):
+            raise ValueError(f"{owner}.options must be an EpisodeOptions, got {type(self.options).__name__}")
+
+    def cells(self) -> list[Cell]:
+        """Every cell, seeds innermost (a partial run covers whole groups early)."""
+        return [Cell(policy, task, scenario, int(n), int(seed), backend)
+                for backend in self.backends for task in self.tasks for scenario in self.scenarios
+                for n in self.sizes for policy in self.policies for seed in self.seeds]
+
+    def describe(self) -> dict[str, Any]:
+        """Plain-dict view (for result files)."""
+        out = {f.name: list(getattr(self, f.name)) for f in fields(self) if f.name != "options"}
+        out["options"] = asdict(self.options)
+        return out
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> Grid:
+        """A grid from plain values (a TOML table, parsed options): lists, ``"default"`` for no scenario,
+        seeds as a list or ``"a-b"`` ranges, and the :class:`EpisodeOptions` fields at the same level.
+
+        Raises:
+            ValueError: an unknown name (the message lists the valid ones) or a bad value.
+        """
+        grid_names = [f.name for f in fields(cls) if f.name != "options"]
+        option_names = [f.name for f in fields(EpisodeOptions)]
+        unknown = sorted(set(values) - set(grid_names) - set(option_names))
+        if unknown:
+            raise ValueError(f"unknown grid option(s) {unknown}: valid are {grid_names + option_names}")
+        kwargs: dict[str, Any] = {}
+        for name in grid_names:
+            if values.get(name) is None:
+                continue
+            value = values[name]
+            items = [value] if isinstance(value, (str, int)) else list(value)
+            if name == "seeds":
+                items = parse_seeds(items)
+            elif name == "scenarios":
+                items = [None if s in (None, DEFAULT_SCENARIO) else s for s in items]
+            kwargs[name] = tuple(items)
+        options = {k: values[k] for k in option_names if values.get(k) is not None}
+        return cls(**kwargs, options=EpisodeOptions(**options))
+
+
+def parse_seeds(items: Iterable[int | str]) -> list[int]:
+    """Seeds from ints and ``"a-b"`` inclusive ranges: ``[0, "3-5"] -> [0, 3, 4, 5]``."""
+    seeds: list[int] = []
+    for item in items:
+        if isinstance(item, str) and "-" in item.strip("-"):
+            low, high = item.split("-", 1)
+            if not (low.strip().isdigit() and high.strip().isdigit()) or int(high) < int(low):
+                raise ValueError(f"seed range {item!r} is invalid: write it as 'first-last', e.g. '0-19'")
+            seeds.extend(range(int(low), int(high) + 1))
+        else:
+            try:
+                seeds.append(int(item))
+            except ValueError as err:
+                raise ValueError(f"seed {item!r} is invalid: give integers or 'first-last' ranges") from err
+    return seeds
+
+
+# ------------------------------------------------------------------------------------------------
+# policies
+
+
+class IdlePolicy:
+    """Zero acceleration for every drone: the swarm keeps its start (the do-nothing floor)."""
+
+    name = "idle"
+
+    def __init__(self, n: int, act_dim: int) -> None:
+        self.n, self.act_dim = n, act_dim
+
+    def reset(self, view: SwarmView | None = None) -> None:
+        """Stateless."""
+
+    def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
+        return np.zeros((self.n, self.act_dim), dtype=np.float32)
+
+
+def check_policy_name(name: str) -> None:
+    """``ValueError`` unless ``name`` is a known policy or ``learned:<existing file>``."""
+    if name.startswith(LEARNED_PREFIX):
+        path = Path(name[len(LEARNED_PREFIX):])
+        if not path.is_file():
+            raise FileNotFoundError(f"policy {name!r}: no checkpoint at {str(path)!r}")
+        return
+    if name not in BASE_POLICIES:
+        raise ValueError(f"unknown policy {name!r}: choose one of {', '.join(BASE_POLICIES)} "
+                         f"or {LEARNED_PREFIX}<checkpoint.pt>")
+    if name == "ppo":
+        path = _learned(name).shipped_path(name)
+        if not path.is_file():
+            raise FileNotFoundError(f"policy 'ppo': the shipped checkpoint {path} is missing; train one with "
+                                    "herdsim train, or use learned:<checkpoint.pt>")
+
+
+def _learned(name: str):
+    """:mod:`herdsim.controllers.learned` (torch is needed only for learned policies)."""
+    try:
+        from herdsim.controllers import learned
+    except ImportError as err:
+        raise ModuleNotFoundError(f"policy {name!r} needs torch: pip install 'herdsim[rl]'") from err
+    return learned
+
+
+def make_policy(name: str, core: SwarmCore, seed: int) -> Policy:
+    """A fresh policy by name for an episode of ``core``.
+
+    Args:
+        name: one of :data:`BASE_POLICIES` or ``learned:<path>``.
+        core: the env core (its action box and size).
+        seed: the episode seed (the random policy draws from its own generator derived from it).
+    """
+    check_policy_name(name)
+    if name in SCRIPTED_POLICIES:
+        return SCRIPTED_POLICIES[name]()
+    if name == "random":
+        rng = np.random.default_rng([seed, 0x5EED])
+        return RandomPolicy(core.action_low, core.action_high, core.n, rng)
+    if name == "idle":
+        return IdlePolicy(core.n, core.act_dim)
+    learned = _learned(name)
+    path = learned.shipped_path(name) if name in learned.SHIPPED else Path(name[len(LEARNED_PREFIX):])
+    return learned.load_policy(path, name)
+
+
+# ------------------------------------------------------------------------------------------------
+# one cell
+
+
+def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | None = None,
+             video_fps: float = 25.0) -> dict[str, Any]:
+    """Run one episode and summarise it as a flat row (keys :data:`ROW_FIELDS`).
+
+    Results (NaN where undefined):
+
+    - ``return``: the episode's reward summed over steps, per drone (team mean; lost drones add 0).
+    - ``m1``, ``m2``, ``m3``, ``components``, ``void``, ``min_distance``, ``negotiation_pos_error``: the
+      :func:`herdsim.envs.metrics.snapshot` of the live drones at the end (horizontal, swarm units).
+    - ``min_distance_episode``: the smallest horizontal distance between two live drones at any step.
+    - ``collisions``: drones lost to collisions; ``lost``: drones lost to any cause; ``alive``: left.
+    - ``success``: 1 when no drone was lost and the swarm ends as one connected component, else 0;
+      ``fragmented``: 1 when it ends in more than one component.
+    - ``settle_time``: first time after which M2 stays within ``settle_tolerance`` of its final value.
+    - ``tracking_error``: ‖centroid − p_ref‖ at the end (tasks with a reference); ``_mean``: its mean
+      over the samples.
+    - ``steps``, ``sim_seconds``, ``wall_s``: control steps, simulated and wall-clock seconds.
+
+    Args:
+        cell: what to run.
+        options: the grid's shared settings.
+        video: write an mp4 of the episode here (None: no rendering).
+        video_fps: frames per simulated second of the video.
+    """
+    start = time.perf_counter()
+    core = SwarmCore(cell.config(options))
+    try:
+        obs, _ = core.reset(np.random.default_rng(cell.seed))
+        policy = make_policy(cell.policy, core, cell.seed)
+        policy.reset(core.view())
+        sample_every = max(1, round(options.sample_seconds * options.control_rate_hz))
+        frame_every = max(1, round(options.control_rate_hz / video_fps))
+        samples = [_sample(core)]
+        total, collisions, lost = 0.0, 0, 0
+        closest = _closest(core.view().positions, core.alive)
+        with _video_writer(video, options.control_rate_hz / frame_every) as writer:
+            if writer is not None:
+                writer.append(core.render())
+            while True:
+                step = core.step(policy(obs, core.view()))
+                obs = step.obs
+                total += float(step.reward[step.acted].sum()) / core.n
+                collisions += int(step.causes["collision"].sum())
+                lost += int(step.terminated.sum())
+                ctx = core.context
+                if step.terminated.any():  # the step's graph has lost the terminated drones' edges
+                    closest = min(closest, _closest(ctx.positions, ctx.acted))
+                elif ctx.graph.distance.size:
+                    closest = min(closest, float(ctx.graph.distance.min()))
+                ended = step.truncated or not core.alive.any()
+                if core.steps % sample_every == 0 or ended:
+                    samples.append(_sample(core))
+                if writer is not None and (core.steps % frame_every == 0 or ended):
+                    writer.append(core.render())
+                if ended:
+                    break
+        final = core.metrics() if core.alive.sum() >= 2 else {}
+    finally:
+        core.close()
+    times, m2, track = (np.array(column, dtype=float) for column in zip(*samples, strict=True))
+    components = final.get("components", math.nan)
+    row: dict[str, Any] = {"key": cell.key, **asdict(cell), "scenario": cell.scenario or DEFAULT_SCENARIO}
+    row.update({name: float(final.get(name, math.nan)) for name in
+                ("m1", "m2", "m3", "components", "void", "min_distance", "negotiation_pos_error")})
+    row.update(
+        {"return": total, "min_distance_episode": closest, "collisions": collisions, "lost": lost,
+         "alive": int(core.alive.sum()), "success": int(lost == 0 and components == 1.0),
+         "fragmented": int(components > 1.0), "steps": core.steps, "sim_seconds": core.time,
+         "settle_time": metrics.settle_time(times, m2, options.settle_tolerance) if np.isfinite(m2).all()
+         else math.nan,
+         "tracking_error": float(track[-1]),
+         "tracking_error_mean": float(track.mean()) if np.isfinite(track).all() else math.nan,
+         "wall_s": time.perf_counter() - start})
+    return {name: row[name] for name in ROW_FIELDS}
+
+
+def _video_writer(path: str | os.PathLike | None, fps: float) -> contextlib.AbstractContextManager:
+    """A :class:`~herdsim.envs.video.VideoWriter` context (None: a context yielding None)."""
+    if path is None:
+        return contextlib.nullcontext(None)
+    from herdsim.envs.video import VideoWriter
+
+    return VideoWriter(path, fps=fps)
+
+
+def _closest(positions: np.ndarray, alive: np.ndarray) -> float:
+    """Smallest distance between two of the ``alive`` drones (inf for fewer than two)."""
+    live = positions[alive, :2]
+    return metrics.min_pairwise_distance(live) if live.shape[0] >= 2 else math.inf
+
+
+def _sample(core: SwarmCore) -> tuple[float, float, float]:
+    """``(time, M2, tracking error)`` of the live drones now (NaN where undefined)."""
+    view = core.view()
+    live = view.positions[view.alive]
+    if live.shape[0] < 2:
+        return core.time, math.nan, math.nan
+    m2 = metrics.swarm_radius_m2(live)
+    error = math.nan
+    if view.reference is not None:
+        error = float(np.linalg.norm(live.mean(axis=0) - np.asarray(view.reference(view.time).position)))
+    return core.time, m2, error
+
+
+# ------------------------------------------------------------------------------------------------
+# the result store
+
+
+class ResultStore:
+    """Append-only ``results.csv`` (one flushed row per cell) plus an atomically rewritten ``results.json``.
+
+    Args:
+        folder: output folder (created if needed).
+        grid: the grid being run; its episode options must match those of any results already there.
+        meta: extra plain values for ``results.json`` (e.g. the command line).
+        force: discard existing results instead of resuming.
+
+    Raises:
+        ValueError: existing results were made under other episode options, or the CSV has other columns.
+    """
+
+    def __init__(self, folder: str | os.PathLike, grid: Grid, meta: Mapping[str, Any] | None = None,
+                 force: bool = False) -> None:
+        self.folder = ensure_writable_dir(folder)
+        self.csv_path, self.json_path = self.folder / "results.csv", self.folder / "results.json"
+        self.grid, self.meta = grid, dict(meta or {})
+        if force:
+            for path in (self.csv_path, self.json_path):
+                path.unlink(missing_ok=True)
+        self._check_options()
+        self.rows = self._read_rows()
+        self._fh = open(self.csv_path, "a", newline="")  # noqa: SIM115 (closed in close())
+        self._writer = csv.DictWriter(self._fh, fieldnames=ROW_FIELDS)
+        if not self.rows and self._fh.tell() == 0:
+            self._writer.writeheader()
+            self._fh.flush()
+        self._write_json()
+
+    def _check_options(self) -> None:
+        if not self.csv_path.exists():
+            return
+        import json
+
+        stored = json.loads(self.json_path.read_text()).get("options") if self.json_path.exists() else None
+        wanted = asdict(self.grid.options)
+        if stored != wanted:
+            raise ValueError(f"the results in {str(self.folder)!r} were made with episode options {stored}, "
+                             f"not {wanted}: choose another --out, or pass --force to discard them")
+
+    def _read_rows(self) -> list[dict[str, Any]]:
+        """Rows already stored; a partly written last line (a killed run) is cut off and rerun."""
+        if not self.csv_path.exists():
+            return []
+        data = self.csv_path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with open(self.csv_path, "r+b") as fh:
+                fh.truncate(data.rfind(b"\n") + 1)
+        with open(self.csv_path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            if reader.fieldnames is not None and tuple(reader.fieldnames) != ROW_FIELDS:
+                raise ValueError(f"{str(self.csv_path)!r} has columns {reader.fieldnames}, not "
+                                 f"{list(ROW_FIELDS)}: choose another --out, or pass --force to discard it")
+            rows = [parse_row(raw) for raw in reader]
+        return list({row["key"]: row for row in rows}.values())
+
+    @property
+    def done(self) -> set[str]:
+        """Keys of the stored cells."""
+        return {row["key"] for row in self.rows}
+
+    def append(self, row: Mapping[str, Any]) -> None:
+        """Store one cell's row (CSV line flushed to disk, then the JSON rewritten)."""
+        self._writer.writerow({name: row[name] for name in ROW_FIELDS})
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.rows.append(dict(row))
+        self._write_json()
+
+    def _write_json(self) -> None:
+        write_json(self.json_path, {"format": FORMAT, "options": asdict(self.grid.options),
+                                    "grid": self.grid.describe(), **self.meta, "rows": self.rows})
+
+    def close(self) -> None:
+        self._fh.close()
+
+    def __enter__(self) -> ResultStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def parse_row(raw: Mapping[str, str]) -> dict[str, Any]:
+    """A CSV row back to typed values (ints for identity fields and counts, floats otherwise)."""
+    ints = {"n", "seed", "collisions", "lost", "alive", "success", "fragmented", "steps"}
+    row: dict[str, Any] = {}
+    for name in ROW_FIELDS:
+        value = raw[name]
+        if name in ("key", "policy", "task", "scenario", "backend"):
+            row[name] = value
+        elif name in ints:
+            row[name] = int(value)
+        else:
+            row[name] = float(value)
+    return row
+
+
+# ------------------------------------------------------------------------------------------------
+# running a grid
+
+
+@dataclass(frozen=True)
+class GridReport:
+    """What :func:`run_grid` did: every row of the grid's cells, and which cells ran now."""
+
+    rows: list[dict[str, Any]]
+    ran: list[str]
+    skipped: list[str]
+
+
+def run_grid(
+    grid: Grid, out: str | os.PathLike, *, workers: int | None = None, ray: bool = False,
+    ray_address: str | None = None, force: bool = False, progress: bool = True,
+    meta: Mapping[str, Any] | None = None, on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> GridReport:
+    """Run every cell of ``grid`` not yet stored in ``out`` and store each row as it arrives.
+
+    Args:
+        grid: the grid.
+        out: result folder (``results.csv``, ``results.json``).
+        workers: processes (None: ``os.cpu_count()``; 1: in this process).
+        ray: run the cells as Ray tasks instead (``ray.init(address=ray_address)``).
+        ray_address: Ray cluster address (None: Ray's default, ``RAY_ADDRESS`` or a local cluster).
+        force: discard stored results first.
+        progress: show a progress bar (cells done, time left).
+        meta: extra plain values stored in ``results.json``.
+        on_row: called with each new row after it is stored.
+
+    Returns:
+        The rows of the grid's cells (stored and new) and the keys run now and skipped.
+    """
+    from tqdm import tqdm
+
+    cells = grid.cells()
+    with ResultStore(out, grid, meta, force=force) as store:
+        done = store.done
+        pending = [cell for cell in cells if cell.key not in done]
+        ran: list[str] = []
+        with tqdm(total=len(cells), initial=len(cells) - len(pending), desc="bench", unit="cell",
+                  disable=not progress, dynamic_ncols=True) as bar:
+            for row in execute(pending, grid.options, workers=workers, ray=ray, ray_address=ray_address):
+                store.append(row)
+                ran.append(row["key"])
+                bar.update()
+                if on_row is not None:
+                    on_row(row)
+        wanted = {cell.key for cell in cells}
+        rows = [row for row in store.rows if row["key"] in wanted]
+    return GridReport(rows, ran, [cell.key for cell in cells if cell.key in done])
+
+
+def execute(cells: Sequence[Cell], options: EpisodeOptions, *, workers: int | None = None, ray: bool = False,
+            ray_address: str | None = None, ray_init: Mapping[str, Any] | None = None
+            ) -> Iterator[dict[str, Any]]:
+    """Rows of ``cells`` in the order they finish: in this process, a process pool, or Ray tasks.
+
+    Args:
+        cells: what to run.
+        options: shared settings.
+        workers: processes (None: ``os.cpu_count()``; 1: sequential, in this process).
+        ray: use Ray.
+        ray_address: passed to ``ray.init(address=...)``.
+        ray_init: further ``ray.init`` keywords (tests pass ``{"num_cpus": 1}``).
+    """
+    if not cells:
+        return
+    if ray:
+        yield from _execute_ray(cells, options, ray_address, dict(ray_init or {}))
+        return
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    check_range("execute", "workers", workers, 1)
+    if workers == 1 or len(cells) == 1:
+        for cell in cells:
+            yield run_cell(cell, options)
+        return
+    # spawn: a forked child of a process that already ran torch or OpenMP threads can deadlock
+    with ProcessPoolExecutor(max_workers=min(workers, len(cells)), mp_context=get_context("spawn"),
+                             initializer=_worker_init) as pool:
+        futures = {pool.submit(run_cell, cell, options) for cell in cells}
+        try:
+            while futures:
+                finished, futures = wait(futures, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    yield future.result()
+        finally:
+            for future in futures:
+                future.cancel()
+
+
+def _worker_init() -> None:
+    """One thread per worker process (the pool already uses every core)."""
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[name] = "1"
+
+
+def _execute_ray(cells: Sequence[Cell], options: EpisodeOptions, address: str | None,
+                 init: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError("--ray needs Ray: pip install 'herdsim[ray]' (or pip install ray)") from err
+    if not ray.is_initialized():
+        ray.init(address=address, **init)
+    remote = ray.remote(num_cpus=1)(run_cell)
+    pending = [remote.remote(cell, options) for cell in cells]
+    try:
+        while pending:
+            finished, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(finished[0])
+    finally:
+        for ref in pending:
+            ray.cancel(ref)
+
+
+# ------------------------------------------------------------------------------------------------
+# the leaderboard
+
+GROUP_FIELDS = ("task", "backend", "scenario", "n", "policy")
+"""A leaderboard row aggregates the seeds of one of these combinations."""
+
+RATE_FIELDS = ("success", "fragmented")
+"""0/1 results shown as counts over the seeds."""
+
+LEADERBOARD_COLUMNS = {
+    "success": "intact & one group", "fragmented": "fragmented", "collisions": "collisions",
+    "m1": "M1 [m]", "m2": "M2 [m]", "void": "void", "min_distance_episode": "min dist [m]",
+    "settle_time": "settle [s]", "tracking_error": "track err [m]", "return": "return", "wall_s": "wall [s]",
+}
+"""Result field → leaderboard header (columns with no finite value are left out of the table)."""
+
+
+def mean_interval(values: Iterable[float], level: float = 0.95) -> tuple[float, float, int]:
+    """Mean and half-width of its two-sided t-interval over the finite ``values``.
+
+    Returns:
+        ``(mean, half_width, count)``; NaN mean for no finite value, NaN half-width for fewer than two.
+    """
+    x = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    if x.size == 0:
+        return math.nan, math.nan, 0
+    if x.size == 1:
+        return float(x[0]), math.nan, 1
+    half = float(stats.t.ppf(0.5 + level / 2.0, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return float(x.mean()), half, int(x.size)
+
+
+def leaderboard(rows: Iterable[Mapping[str, Any]], grid: Grid | None = None) -> list[dict[str, Any]]:
+    """One entry per (task, backend, scenario, n, policy): seed counts, rates and mean ± 95 % interval.
+
+    Args:
+        rows: cell rows (from :func:`run_grid` or ``results.csv``).
+        grid: order the entries as the grid lists its values (default: order of first appearance).
+
+    Returns:
+        Entries with the group fields, ``seeds``, for each rate field ``<name>`` (a fraction) and
+        ``<name>_count``, and for every other leaderboard field ``<name>`` (mean) and ``<name>_ci``
+        (half-width of the 95 % interval).
+    """
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[f] for f in GROUP_FIELDS), []).append(row)
+    entries = []
+    for key, members in groups.items():
+        entry: dict[str, Any] = dict(zip(GROUP_FIELDS, key, strict=True))
+        entry["seeds"] = len(members)
+        for name in LEADERBOARD_COLUMNS:
+            values = [float(m[name]) for m in members]
+            if name in RATE_FIELDS:
+                entry[name], entry[f"{name}_count"] = float(np.mean(values)), int(sum(values))
+            else:
+                entry[name], entry[f"{name}_ci"], _ = mean_interval(values)
+        entries.append(entry)
+    if grid is not None:
+        rank = {"task": grid.tasks, "backend": grid.backends, "n": grid.sizes, "policy": grid.policies,
+                "scenario": tuple(s or DEFAULT_SCENARIO for s in grid.scenarios)}
+        entries.sort(key=lambda e: tuple(_index(rank[f], e[f]) for f in GROUP_FIELDS))
+    return entries
+
+
+def _index(values: Sequence, value: object) -> int:
+    return values.index(value) if value in values else len(values)
+
+
+def leaderboard_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
+    """The leaderboard as a Markdown table: ``k/N`` for rates, ``mean ± half-width`` otherwise."""
+    shown = [name for name in LEADERBOARD_COLUMNS
+             if name in RATE_FIELDS or any(math.isfinite(e[name]) for e in entries)]
+    head = ["policy", "task", "backend", "scenario", "n", "seeds", *(LEADERBOARD_COLUMNS[c] for c in shown)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for e in entries:
+        cells = [str(e[f]) for f in ("policy", "task", "backend", "scenario", "n", "seeds")]
+        for name in shown:
+            if name in RATE_FIELDS:
+                cells.append(f"{e[f'{name}_count']}/{e['seeds']}")
+            else:
+                cells.append(_format(e[name], e[f"{name}_ci"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _format(mean: float, half: float) -> str:
+    if not math.isfinite(mean):
+        return "—"
+    digits = _digits(half if math.isfinite(half) and half > 0 else abs(mean))
+    text = f"{mean:.{digits}f}"
+    return text if not math.isfinite(half) else f"{text} ± {half:.{digits}f}"
+
+
+def _digits(scale: float) -> int:
+    """Decimals that show two significant figures of ``scale`` (0 to 3)."""
+    if scale <= 0 or not math.isfinite(scale):
+        return 2
+    return int(min(3, max(0, 1 - math.floor(math.log10(scale)))))

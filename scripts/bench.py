@@ -1,0 +1,274 @@
+"""``herdsim bench``: compare policies on the same scenarios, seeds and metrics; a leaderboard and plots.
+
+    herdsim bench --policies shepherding olfati earlier_law ppo --sizes 10 20 50 --seeds 0-19
+    herdsim bench --config bench.toml              # the same options as a TOML file (flags override it)
+    herdsim bench ... --ray --ray-address auto     # the same grid as Ray tasks on a cluster
+
+Files in ``--out``: ``results.csv`` (one row per cell, flushed as each finishes) and ``results.json``
+(options and rows, rewritten atomically), ``leaderboard.md`` / ``leaderboard.json`` (means with 95 %
+t-intervals over seeds), ``size_<task>_<backend>_<scenario>.png`` (metrics against swarm size, one line
+per policy), ``fragmentation.png``, and ``videos/<cell>.mp4`` for the cells chosen with ``--video``.
+Rerunning the same command resumes: finished cells are skipped.
+
+A TOML file holds the same names as the flags, with underscores (``policies``, ``tasks``, ``scenarios``,
+``sizes``, ``seeds`` as a list or ``"0-19"``, ``backends``, ``episode_seconds``, ``control_rate_hz``,
+``out``, ``workers``, ``ray``, ``ray_address``, ``video``), at the top level or in a ``[bench]`` table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import re
+import shlex
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from herdsim.envs.bench import (
+    BASE_POLICIES,
+    DEFAULT_SCENARIO,
+    LEARNED_PREFIX,
+    Cell,
+    Grid,
+    leaderboard,
+    leaderboard_markdown,
+    run_cell,
+    run_grid,
+)
+from herdsim.envs.io import ensure_writable_dir, write_json, write_text
+
+log = logging.getLogger(__name__)
+
+RUN_KEYS = ("out", "workers", "ray", "ray_address", "video")
+"""Settings of a run (not of the grid) that a TOML file may also hold."""
+
+DEFAULTS: dict[str, Any] = {"out": "results/bench", "workers": None, "ray": False, "ray_address": None,
+                            "video": []}
+
+SIZE_METRICS = {"success": "intact & one group [fraction]", "m1": "M1 uniformity [m]", "m2": "M2 radius [m]",
+                "return": "return per drone"}
+"""Panels of the size plot: result field → axis label."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", default=None, help="TOML file with the grid and run options")
+    parser.add_argument("--policies", nargs="+", default=None,
+                        help=f"policies: {', '.join(BASE_POLICIES)} or {LEARNED_PREFIX}<checkpoint.pt> "
+                             "(default: shepherding olfati earlier_law ppo)")
+    parser.add_argument("--tasks", nargs="+", default=None, help="tasks (default: aggregate)")
+    parser.add_argument("--scenarios", nargs="+", default=None,
+                        help=f"initial layouts, or '{DEFAULT_SCENARIO}' for each task's own (default)")
+    parser.add_argument("--sizes", nargs="+", type=int, default=None, help="swarm sizes n (default: 20)")
+    parser.add_argument("--seeds", nargs="+", default=None, help="seeds and ranges, e.g. 0-19 (default: 0-4)")
+    parser.add_argument("--backends", nargs="+", default=None,
+                        help="pointmass and/or mujoco (default: pointmass)")
+    parser.add_argument("--seconds", dest="episode_seconds", type=float, default=None,
+                        help="episode length in s (default: each task's own)")
+    parser.add_argument("--out", default=None, help=f"output folder (default: {DEFAULTS['out']})")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes (default: all cores; 1: in this process)")
+    parser.add_argument("--ray", action="store_true", default=None, help="run the cells as Ray tasks")
+    parser.add_argument("--ray-address", default=None, help="Ray cluster address for ray.init (e.g. auto)")
+    parser.add_argument("--video", nargs="+", default=None, metavar="FILTER",
+                        help="mp4s for the cells matching each filter, e.g. policy=ppo,n=20,seed=0")
+    parser.add_argument("--force", action="store_true", help="discard stored results and rerun every cell")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def load_config(path: str | Path) -> dict[str, Any]:
+    """The options of a TOML file (top level, or its ``[bench]`` table)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        try:
+            import tomli as tomllib
+        except ModuleNotFoundError as err:
+            raise ModuleNotFoundError("reading --config needs Python >= 3.11 or the tomli package "
+                                      "(pip install tomli)") from err
+    with open(path, "rb") as fh:
+        data = tomllib.load(fh)
+    return dict(data.get("bench", data))
+
+
+def resolve(args: argparse.Namespace) -> tuple[Grid, dict[str, Any]]:
+    """The grid and the run settings from a TOML file (if given) overridden by the flags."""
+    values: dict[str, Any] = load_config(args.config) if args.config else {}
+    grid_flags = ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", "episode_seconds")
+    for name in (*grid_flags, *RUN_KEYS):
+        if getattr(args, name, None) is not None:
+            values[name] = getattr(args, name)
+    settings = {name: values.pop(name, DEFAULTS[name]) for name in RUN_KEYS}
+    if isinstance(settings["video"], str):
+        settings["video"] = [settings["video"]]
+    return Grid.from_mapping(values), settings
+
+
+def command_line(grid: Grid, settings: Mapping[str, Any]) -> str:
+    """The ``herdsim bench`` command that reproduces ``grid`` (for the leaderboard's header)."""
+    parts = ["herdsim", "bench", "--policies", *grid.policies, "--tasks", *grid.tasks,
+             "--scenarios", *(s or DEFAULT_SCENARIO for s in grid.scenarios),
+             "--sizes", *map(str, grid.sizes), "--seeds", *_seed_ranges(grid.seeds),
+             "--backends", *grid.backends]
+    if grid.options.episode_seconds is not None:
+        parts += ["--seconds", f"{grid.options.episode_seconds:g}"]
+    parts += ["--out", str(settings["out"])]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+def _seed_ranges(seeds: Sequence[int]) -> list[str]:
+    """Consecutive seeds folded into ``a-b`` ranges."""
+    out: list[str] = []
+    for seed in seeds:
+        if out and "-" in out[-1] and int(out[-1].split("-")[1]) == seed - 1:
+            out[-1] = f"{out[-1].split('-')[0]}-{seed}"
+        elif out and out[-1].isdigit() and int(out[-1]) == seed - 1:
+            out[-1] = f"{out[-1]}-{seed}"
+        else:
+            out.append(str(seed))
+    return out
+
+
+def matches(cell: Cell, spec: str) -> bool:
+    """Whether ``cell`` matches a ``field=value,...`` filter (fields: policy task scenario n seed backend)."""
+    wanted = {}
+    for part in filter(None, spec.split(",")):
+        name, sep, value = part.partition("=")
+        if not sep or name not in ("policy", "task", "scenario", "n", "seed", "backend"):
+            raise ValueError(f"video filter {spec!r} is invalid: write field=value pairs joined by commas, "
+                             "fields policy, task, scenario, n, seed, backend (e.g. policy=ppo,n=20,seed=0)")
+        wanted[name] = value
+    actual = {"policy": cell.policy, "task": cell.task, "scenario": cell.scenario or DEFAULT_SCENARIO,
+              "n": str(cell.n), "seed": str(cell.seed), "backend": cell.backend}
+    return all(actual[k] == v for k, v in wanted.items())
+
+
+def video_name(cell: Cell) -> str:
+    """A file name for a cell's video (its key with unsafe characters replaced)."""
+    return re.sub(r"[^A-Za-z0-9=._-]+", "_", cell.key).strip("_") + ".mp4"
+
+
+def run(args: argparse.Namespace) -> int:
+    grid, settings = resolve(args)
+    out = ensure_writable_dir(settings["out"])
+    command = command_line(grid, settings)
+    report = run_grid(grid, out, workers=settings["workers"], ray=bool(settings["ray"]),
+                      ray_address=settings["ray_address"], force=args.force, progress=not args.no_progress,
+                      meta={"command": command})
+    log.info("ran %d cells, %d already done", len(report.ran), len(report.skipped))
+    board = leaderboard(report.rows, grid)
+    table = leaderboard_markdown(board)
+    write_text(out / "leaderboard.md", f"Made by `{command}`\n\n{table}")
+    write_json(out / "leaderboard.json", {"command": command, "grid": grid.describe(), "entries": board})
+    if not args.no_plots:
+        for path in draw(board, out):
+            log.info("wrote %s", path)
+    for spec in settings["video"]:
+        for cell in (c for c in grid.cells() if matches(c, spec)):
+            path = ensure_writable_dir(out / "videos") / video_name(cell)
+            if not path.exists():
+                run_cell(cell, grid.options, video=path)
+                log.info("wrote %s", path)
+    print(table)
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------
+# plots
+
+
+def draw(board: Sequence[Mapping[str, Any]], out: Path) -> list[str]:
+    """Metric-vs-size figures (one per task, backend and scenario) and the fragmentation rates."""
+    from herdsim.scripts.figures import save
+
+    written = []
+    for (task, backend, scenario), entries in _split(board, ("task", "backend", "scenario")).items():
+        fig = size_figure(entries, f"{task}, {backend}, scenario {scenario}")
+        written.append(save(fig, out / f"size_{task}_{backend}_{scenario}.png"))
+    written.append(save(fragmentation_figure(board), out / "fragmentation.png"))
+    return written
+
+
+def _split(entries: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> dict[tuple, list]:
+    groups: dict[tuple, list] = {}
+    for e in entries:
+        groups.setdefault(tuple(e[f] for f in fields), []).append(e)
+    return groups
+
+
+POLICY_COLOURS = {"ppo": "tab:blue", "idle": "tab:gray", "random": "tab:olive"}
+SPARE_COLOURS = ("tab:green", "tab:brown", "tab:cyan", "black", "tab:pink")
+
+
+def _colour(policy: str, index: int) -> str:
+    """The scripted laws' colours of the paper figures; fixed ones for the others."""
+    from herdsim.scripts.figures import METHOD_COLOURS
+
+    known = {**METHOD_COLOURS, **POLICY_COLOURS}
+    return known.get(policy, SPARE_COLOURS[index % len(SPARE_COLOURS)])
+
+
+def size_figure(entries: Sequence[Mapping[str, Any]], title: str):
+    """Panels of :data:`SIZE_METRICS` against n, one line per policy (error bars: 95 % intervals)."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(SIZE_METRICS), figsize=(3.2 * len(SIZE_METRICS), 2.8),
+                             layout="constrained")
+    for k, (policy, rows) in enumerate(_split(entries, ("policy",)).items()):
+        rows = sorted(rows, key=lambda e: e["n"])
+        n = np.array([e["n"] for e in rows])
+        for ax, name in zip(axes, SIZE_METRICS, strict=True):
+            mean = np.array([e[name] for e in rows], dtype=float)
+            half = None if name == "success" else np.nan_to_num([e[f"{name}_ci"] for e in rows])
+            ax.errorbar(n, mean, yerr=half, marker="o", ms=3, lw=1, capsize=2, color=_colour(policy[0], k),
+                        label=policy[0])
+    for ax, label in zip(axes, SIZE_METRICS.values(), strict=True):
+        ax.set_xlabel("swarm size n", fontsize=7)
+        ax.set_ylabel(label, fontsize=7)
+        ax.tick_params(labelsize=6)
+    axes[0].set_ylim(-0.05, 1.05)
+    axes[0].legend(fontsize=6)
+    fig.suptitle(title, fontsize=8)
+    return fig
+
+
+def fragmentation_figure(board: Sequence[Mapping[str, Any]]):
+    """Fraction of seeds ending in more than one component, per policy and swarm size (all tasks)."""
+    import matplotlib.pyplot as plt
+
+    policies = list(dict.fromkeys(e["policy"] for e in board))
+    sizes = sorted({e["n"] for e in board})
+    rate = {}
+    for (policy, n), rows in _split(board, ("policy", "n")).items():
+        seeds = sum(e["seeds"] for e in rows)
+        rate[policy, n] = sum(e["fragmented_count"] for e in rows) / seeds if seeds else math.nan
+    width_in = max(3.2, 0.45 * len(sizes) * len(policies) + 2.0)
+    fig, ax = plt.subplots(figsize=(width_in, 2.6), layout="constrained")
+    width = 0.8 / len(policies)
+    x = np.arange(len(sizes))
+    for k, policy in enumerate(policies):
+        ax.bar(x + (k - (len(policies) - 1) / 2) * width, [rate.get((policy, n), math.nan) for n in sizes],
+               width, color=_colour(policy, k), label=policy)
+    ax.set_xticks(x, [str(n) for n in sizes], fontsize=6)
+    ax.set_xlabel("swarm size n", fontsize=7)
+    ax.set_ylabel("fragmentation rate", fontsize=7)
+    ax.set_ylim(0, 1.05)
+    ax.tick_params(labelsize=6)
+    ax.legend(fontsize=6)
+    return fig
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the sub-command on its own (``python -m herdsim.scripts.bench``)."""
+    parser = argparse.ArgumentParser(prog="herdsim bench", description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

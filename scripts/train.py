@@ -1,0 +1,536 @@
+"""``herdsim train``: parameter-shared PPO over all drones on the ``aggregate`` task (point-mass backend).
+
+    herdsim train --seed 0 --max-minutes 42 --out results/train_ppo \
+        --checkpoint assets/policies/ppo_aggregate.pt
+    herdsim train --total-steps 4096 --sizes 4 --agents 8 --n-steps 128 --batch-size 256 --eval-seeds 2
+
+Every drone is one PPO "environment" slot of Stable-Baselines3, all slots share one actor and one critic
+(parameter sharing over drones and over swarm copies): SuperSuit's ``pettingzoo_env_to_vec_env_v1`` turns
+the PettingZoo parallel env into a vector env with one slot per drone, ``ConcatVecEnv`` stacks copies
+of it, and SB3's ``VecNormalize`` normalises observations and rewards. Why this stack: SB3's PPO is the
+most used, best tested single-machine PPO; it runs on CPU PyTorch with no extra services; SuperSuit is
+the PettingZoo authors' own adapter, so the env goes in unchanged. MAPPO (BenchMARL, TorchRL) would add a
+centralised critic, but this task's team signals (connectivity, a shared episode end) are already in
+every drone's reward and observation, and shared PPO is the standard strong baseline for such swarms.
+
+Two training choices, both applied here in a PettingZoo wrapper (:class:`TeamEpisode`), not in the env:
+
+- **team episode**: the episode ends for every drone when any drone is lost (collision, leaving the
+  arena), so a loss costs the whole swarm its future and no slot trains on a dead drone's zero rows;
+- **alive bonus**: every live step earns ``alive_bonus`` (default: the sum of the per-step reward
+  weights), so a live step never scores below zero. Without it, each step of the env's reward is in
+  [−Σw, 0] and losing a drone (−10 once) beats living on: early PPO runs learnt to collide.
+
+Curriculum over swarm size: one stage per entry of ``--sizes``, each an equal share of the steps; the
+default ``10 20 20`` trains a third of the run on 10 drones, then two thirds on 20. ``--agents`` slots
+per step stay constant (``agents / n`` swarm copies), and the learning rate falls linearly over the
+whole run.
+
+Files in ``--out``: ``progress.csv`` (SB3's log, one row per update: losses, KL, explained variance, and
+``swarm/*``, the episodes that ended in the update), ``episodes.csv`` (every finished episode),
+``learning_curve.png`` (redrawn as training goes), ``checkpoints/step_<k>.pt`` and the final actor at
+``--checkpoint`` (weights only, :mod:`herdsim.controllers.learned`) with its ``.json`` metadata, and
+``eval/`` (the harness on ``--eval-seeds`` seeds, learned vs shepherding).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import logging
+import math
+import os
+import platform
+import shlex
+import time
+import warnings
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Args:
+    """Settings of one training run (every field is a ``--flag``; see ``herdsim train --help``)."""
+
+    total_steps: int = field(default=18_000_000, metadata={"help": "agent-steps (drone × control step)"})
+    seed: int = field(default=0, metadata={"help": "seed of torch, numpy and the env copies"})
+    sizes: tuple[int, ...] = field(default=(10, 20, 20), metadata={
+        "help": "curriculum: one stage per entry, an equal share of the steps each, in order"})
+    agents: int = field(default=40, metadata={"help": "drone slots per step (a multiple of every size)"})
+    episode_seconds: float = field(default=30.0, metadata={"help": "training episode length, s"})
+    alive_bonus: float | None = field(default=None, metadata={
+        "help": "reward per live step (default: the sum of the per-step reward weights)"})
+    team_episode: bool = field(default=True, metadata={"help": "end the episode for all on any loss"})
+    hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "hidden widths of actor and critic"})
+    learning_rate: float = field(default=3e-4, metadata={"help": "Adam step size at the start"})
+    lr_floor: float = field(default=0.1, metadata={
+        "help": "the step size falls linearly to this fraction of learning_rate at total_steps"})
+    n_steps: int = field(default=256, metadata={"help": "steps per slot per update (rollout length)"})
+    batch_size: int = field(default=2048, metadata={"help": "minibatch size, samples"})
+    n_epochs: int = field(default=10, metadata={"help": "passes over each rollout"})
+    gamma: float = field(default=0.995, metadata={"help": "discount per control step"})
+    gae_lambda: float = field(default=0.95, metadata={"help": "GAE λ"})
+    clip_range: float = field(default=0.2, metadata={"help": "PPO clip ε"})
+    ent_coef: float = field(default=0.0, metadata={"help": "entropy bonus weight"})
+    log_std_init: float = field(default=0.0, metadata={
+        "help": "initial log standard deviation of the Gaussian actions (m/s²)"})
+    max_minutes: float | None = field(default=None, metadata={"help": "stop training after this wall time"})
+    threads: int = field(default=1, metadata={"help": "torch threads"})
+    checkpoint_every: int = field(default=2_000_000, metadata={"help": "agent-steps between checkpoints"})
+    eval_seeds: int = field(default=20, metadata={"help": "harness evaluation seeds at the end (0: none)"})
+    eval_sizes: tuple[int, ...] = field(default=(20,), metadata={"help": "swarm sizes of the evaluation"})
+    out: str = field(default="results/train", metadata={"help": "output folder"})
+    checkpoint: str | None = field(default=None, metadata={"help": "final actor (default: OUT/policy.pt)"})
+
+    def __post_init__(self) -> None:
+        from herdsim.controllers.base import check_range
+
+        counts = ("total_steps", "agents", "n_steps", "batch_size", "n_epochs", "threads", "checkpoint_every")
+        for name in counts:
+            check_range("Args", name, getattr(self, name), 1)
+        if not self.sizes or any(n < 2 or self.agents % n for n in self.sizes):
+            raise ValueError(f"Args.sizes = {self.sizes} is invalid: each size must be >= 2 and divide "
+                             f"agents = {self.agents}")
+        check_range("Args", "gamma", self.gamma, 0.0, 1.0, high_open=True)
+        check_range("Args", "lr_floor", self.lr_floor, 0.0, 1.0)
+        check_range("Args", "episode_seconds", self.episode_seconds, 0.0, low_open=True)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    for f in fields(Args):
+        flag, default = "--" + f.name.replace("_", "-"), f.default
+        kind = {"sizes": int, "hidden": int, "eval_sizes": int}.get(f.name)
+        if kind is not None:
+            parser.add_argument(flag, type=kind, nargs="+", default=list(default), help=f.metadata["help"])
+        elif isinstance(default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
+                                help=f.metadata["help"])
+        else:
+            optional_float = f.name in ("alive_bonus", "max_minutes")
+            kind = float if optional_float else (str if default is None else type(default))
+            parser.add_argument(flag, type=kind, default=default,
+                                help=f"{f.metadata['help']} (default: %(default)s)")
+
+
+def run(args: argparse.Namespace) -> int:
+    values = {f.name: getattr(args, f.name) for f in fields(Args)}
+    values.update({name: tuple(values[name]) for name in ("sizes", "hidden", "eval_sizes")})
+    meta = train(Args(**values)).meta
+    print(json.dumps({k: meta[k] for k in ("checkpoint", "agent_steps", "wall_s", "evaluation") if k in meta},
+                     indent=2))
+    return 0
+
+
+def command_line(args: Args) -> str:
+    """The ``herdsim train`` command for ``args`` (flags that differ from the defaults)."""
+    parts = ["herdsim", "train"]
+    for f in fields(Args):
+        value = getattr(args, f.name)
+        if value == f.default:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(value, bool):
+            parts.append(flag if value else "--no-" + flag[2:])
+        elif isinstance(value, tuple):
+            parts += [flag, *map(str, value)]
+        else:
+            parts += [flag, str(value)]
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+# ------------------------------------------------------------------------------------------------
+# the environment: PettingZoo parallel env -> team episodes -> SuperSuit vector env -> SB3 VecEnv
+
+
+class TeamEpisode(BaseParallelWrapper):
+    """Training view of the swarm env: constant agents, one shared episode end, an alive bonus.
+
+    Every possible agent is reported on every step. When a drone is lost (``team=True``) or the time
+    limit is reached, every drone is done on that step (lost drones terminated, the others
+    terminated too under ``team``, or truncated with ``"TimeLimit.truncated"`` for SB3's bootstrap),
+    and SuperSuit's vector env resets the swarm. The first agent's info then carries an episode
+    summary under ``"herd_episode"``.
+    """
+
+    def __init__(self, env, alive_bonus: float, team: bool) -> None:
+        super().__init__(env)
+        self.alive_bonus, self.team = float(alive_bonus), team
+        self._zero = np.zeros(env.observation_space(env.possible_agents[0]).shape, dtype=np.float32)
+        self._return = 0.0
+
+    def reset(self, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.agents = self.env.possible_agents[:]
+        self._return = 0.0
+        return obs, infos
+
+    def step(self, actions):
+        env = self.env
+        obs, rewards, terms, truncs, infos = env.step({a: actions[a] for a in env.agents})
+        n = len(self.possible_agents)
+        self._return += sum(rewards.values()) / n
+        lost = [a for a in terms if terms[a]]
+        ended = bool(lost and self.team) or not env.agents or any(truncs.values())
+        out_obs, out_rew, out_term, out_trunc, out_info = {}, {}, {}, {}, {}
+        for a in self.possible_agents:
+            live = a in obs
+            out_obs[a] = obs[a] if live else self._zero
+            out_rew[a] = rewards[a] + self.alive_bonus * (not terms[a]) if live else 0.0
+            out_term[a] = (not live) or terms[a] or (ended and bool(lost) and self.team)
+            out_trunc[a] = ended and not out_term[a]
+            out_info[a] = infos.get(a, {})
+            if out_trunc[a]:
+                out_info[a]["TimeLimit.truncated"] = True
+        if ended:
+            final = next((infos[a]["metrics"] for a in infos if "metrics" in infos[a]), {})
+            out_info[self.possible_agents[0]]["herd_episode"] = {
+                "n": n, "seconds": env.core.time, "return": self._return, "lost": len(lost) + n - len(obs),
+                "components": final.get("components", math.nan), "m1": final.get("m1", math.nan),
+                "m2": final.get("m2", math.nan)}
+            self.agents = []
+        return out_obs, out_rew, out_term, out_trunc, out_info
+
+
+def make_vec_env(n: int, copies: int, seeds: list[int], args: Args, alive_bonus: float):
+    """``copies`` swarms of ``n`` drones as one SB3 VecEnv with ``n × copies`` slots (not normalised)."""
+    import supersuit as ss
+    from supersuit.vector import ConcatVecEnv
+    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+    from herdsim.envs.pettingzoo_env import HerdParallelEnv
+
+    def factory(seed: int):
+        def make():
+            penv = HerdParallelEnv(backend="pointmass", task="aggregate", n_drones=n,
+                                   episode_seconds=args.episode_seconds, seed=seed)
+            return ss.pettingzoo_env_to_vec_env_v1(TeamEpisode(penv, alive_bonus, args.team_episode))
+        return make
+
+    # ConcatVecEnv of distinct factories (concat_vec_envs_v1 would copy one env, seed and all)
+    return SB3VecEnvWrapper(ConcatVecEnv([factory(seed) for seed in seeds]))
+
+
+def default_alive_bonus() -> float:
+    """Sum of the per-step reward weights (all but the one-off termination penalty)."""
+    from herdsim.envs.tasks import REWARD_TERMS, RewardParams
+
+    params = RewardParams()
+    return float(sum(getattr(params, name) for name in REWARD_TERMS if name != "termination"))
+
+
+# ------------------------------------------------------------------------------------------------
+# exporting the actor: SB3's policy net + action net + VecNormalize statistics -> MLPActor
+
+
+def export_actor(model, vec_normalize, constant_var: float = 1e-6):
+    """The deterministic actor of an SB3 ``PPO`` MlpPolicy as a :class:`~herdsim.controllers.learned.MLPActor`
+    (the Gaussian's mean).
+
+
+    Inputs that never varied in training (variance below ``constant_var``: the vertical velocity and the
+    altitude error on point masses) are cut off: their first-layer weights are zeroed and their variance
+    set to 1. The actions are unchanged on the training distribution, and on the MuJoCo backend a small
+    altitude error is not blown up by a near-zero variance into a saturated input.
+
+    Args:
+        model: the trained PPO (policy ``net_arch=dict(pi=[...], vf=[...])``, tanh activations).
+        vec_normalize: the ``VecNormalize`` it was trained under (observation statistics).
+        constant_var: variance below which an input counts as constant.
+    """
+    import torch
+
+    from herdsim.controllers.learned import MLPActor
+
+    policy = model.policy
+    layers = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    layers.append(policy.action_net)
+    actor = MLPActor(layers[0].in_features, layers[-1].out_features, [m.out_features for m in layers[:-1]],
+                     "tanh", obs_clip=float(vec_normalize.clip_obs), obs_eps=float(vec_normalize.epsilon))
+    with torch.no_grad():
+        for target, source in zip(actor.linear_layers, layers, strict=True):
+            target.weight.copy_(source.weight)
+            target.bias.copy_(source.bias)
+        actor.obs_mean.copy_(torch.as_tensor(vec_normalize.obs_rms.mean, dtype=torch.float32))
+        actor.obs_var.copy_(torch.as_tensor(vec_normalize.obs_rms.var, dtype=torch.float32))
+        constant = actor.obs_var < constant_var
+        actor.obs_var[constant] = 1.0
+        actor.linear_layers[0].weight[:, constant] = 0.0
+    return actor.eval()
+
+
+# ------------------------------------------------------------------------------------------------
+# logging: episodes, swarm metrics per update, checkpoints, the learning curve
+
+
+class LinearDecay:
+    """SB3 learning-rate schedule over the whole run (all curriculum stages): from ``lr`` at step 0 down to
+    ``lr · floor`` at ``total`` agent-steps. SB3's own progress restarts with every ``learn`` call, so the
+    callback sets :attr:`steps` instead."""
+
+    def __init__(self, lr: float, total: int, floor: float) -> None:
+        self.lr, self.total, self.floor, self.steps = lr, total, floor, 0
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.lr * max(self.floor, 1.0 - self.steps / self.total)
+
+
+def make_callback(args: Args, out: Path, deadline: float | None, meta: dict[str, Any], schedule: LinearDecay):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from herdsim.controllers.learned import save_actor
+
+    episode_fields = ("agent_steps", "n", "seconds", "return", "lost", "components", "m1", "m2")
+
+    class SwarmLog(BaseCallback):
+        """Collects episode summaries, logs ``swarm/*`` per update, saves checkpoints, stops at the
+        deadline."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.episodes: list[dict[str, float]] = []
+            self.next_checkpoint = args.checkpoint_every
+            self.updates = 0
+            self._fh = open(out / "episodes.csv", "w", newline="")  # noqa: SIM115 (closed at training end)
+            self._csv = csv.DictWriter(self._fh, fieldnames=episode_fields)
+            self._csv.writeheader()
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "herd_episode" in info:
+                    row = {"agent_steps": self.num_timesteps, **info["herd_episode"]}
+                    self.episodes.append(row)
+                    self._csv.writerow(row)
+            if self.num_timesteps >= self.next_checkpoint:
+                self.next_checkpoint += args.checkpoint_every
+                venv = self.model.get_env()
+                path = out / "checkpoints" / f"step_{self.num_timesteps}.pt"
+                save_actor(export_actor(self.model, venv), path, **meta, agent_steps=int(self.num_timesteps))
+            return deadline is None or time.monotonic() < deadline
+
+        def _on_rollout_end(self) -> None:
+            schedule.steps = self.num_timesteps  # read by the update that follows
+            self._fh.flush()
+            if self.episodes:
+                ep = self.episodes
+                self.logger.record("swarm/episodes", len(ep))
+                self.logger.record("swarm/return", float(np.mean([e["return"] for e in ep])))
+                self.logger.record("swarm/seconds", float(np.mean([e["seconds"] for e in ep])))
+                self.logger.record("swarm/intact", float(np.mean([e["lost"] == 0 for e in ep])))
+                self.logger.record("swarm/one_group", float(np.mean([e["components"] == 1.0 for e in ep])))
+                self.logger.record("swarm/m1", float(np.nanmean([e["m1"] for e in ep])) if any(
+                    math.isfinite(e["m1"]) for e in ep) else math.nan)
+                self.logger.record("swarm/m2", float(np.nanmean([e["m2"] for e in ep])) if any(
+                    math.isfinite(e["m2"]) for e in ep) else math.nan)
+                self.episodes = []
+            self.updates += 1
+            if self.updates % 20 == 0:
+                draw_learning_curve(out)
+
+        def _on_training_end(self) -> None:
+            self._fh.flush()
+
+        def close(self) -> None:
+            self._fh.close()
+
+    return SwarmLog()
+
+
+CURVE_PANELS = {"seconds": "episode length [s]", "intact": "episodes without loss", "m2": "M2 at the end [m]",
+                "reward": "reward per drone-second", "value_loss": "value loss"}
+
+
+def draw_learning_curve(out: Path, window: int = 20) -> str | None:
+    """``learning_curve.png``: episodes (dots) and their running mean over ``window`` episodes (line)
+    against agent-steps, from ``episodes.csv``, and the value loss per update from ``progress.csv``.
+
+    Returns None while no episode has finished.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from herdsim.scripts.figures import save
+
+    episodes = _read_csv(out / "episodes.csv")
+    if not episodes:
+        return None
+    steps = np.array([float(e["agent_steps"]) for e in episodes])
+    seconds = np.array([float(e["seconds"]) for e in episodes])
+    series = {"seconds": seconds, "intact": np.array([float(e["lost"]) == 0 for e in episodes], dtype=float),
+              "m2": np.array([float(e["m2"]) for e in episodes]),
+              "reward": np.array([float(e["return"]) for e in episodes]) / np.maximum(seconds, 1e-9)}
+    updates = [r for r in _read_csv(out / "progress.csv") if r.get("train/value_loss")]
+    fig, axes = plt.subplots(1, len(CURVE_PANELS), figsize=(2.8 * len(CURVE_PANELS), 2.5),
+                             layout="constrained")
+    for ax, (key, label) in zip(axes, CURVE_PANELS.items(), strict=True):
+        if key == "value_loss":
+            ax.plot([float(r["time/total_timesteps"]) for r in updates],
+                    [float(r["train/value_loss"]) for r in updates], lw=0.8, color="tab:blue")
+        else:
+            keep = np.isfinite(series[key])
+            x, y = steps[keep], series[key][keep]
+            ax.plot(x, y, ".", ms=2, color="0.6")
+            if y.size:
+                k = min(window, y.size)
+                running = np.convolve(y, np.ones(k), "valid") / k
+                ax.plot(x[x.size - running.size:], running, lw=1.2, color="tab:blue")
+        ax.set_xlabel("agent-steps", fontsize=7)
+        ax.set_ylabel(label, fontsize=7)
+        ax.tick_params(labelsize=6)
+    fig.suptitle("PPO shared over drones: aggregate task, point masses (dots: episodes; line: running mean)",
+                 fontsize=8)
+    return save(fig, out / "learning_curve.png")
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+# ------------------------------------------------------------------------------------------------
+# training
+
+
+def hardware() -> str:
+    """CPU model, cores and torch threads, for the metadata."""
+    import torch
+
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            model = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    threads = torch.get_num_threads()
+    return f"{model}, {os.cpu_count()} cores, torch {torch.__version__} on {threads} thread(s)"
+
+
+@dataclass(frozen=True, eq=False)
+class Trained:
+    """What :func:`train` returns.
+
+    Attributes:
+        meta: the metadata written beside the checkpoint (command, seed, wall time, hardware, evaluation).
+        model: the SB3 ``PPO`` model.
+        vec_normalize: the ``VecNormalize`` of the last stage (its observation statistics are in the actor).
+    """
+
+    meta: dict[str, Any]
+    model: Any
+    vec_normalize: Any
+
+
+def train(args: Args) -> Trained:
+    """Train, export the actor, evaluate it with the harness."""
+    import stable_baselines3
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from herdsim.controllers.learned import save_actor
+    from herdsim.envs.io import ensure_writable_dir, write_json
+
+    # seeding: python, numpy and torch (SB3's helper), then one seed per env copy from one SeedSequence
+    torch.set_num_threads(args.threads)
+    set_random_seed(args.seed)
+    out = ensure_writable_dir(args.out)
+    checkpoint = Path(args.checkpoint) if args.checkpoint else out / "policy.pt"
+    alive_bonus = default_alive_bonus() if args.alive_bonus is None else args.alive_bonus
+    copies = [args.agents // n for n in args.sizes]
+    env_seeds = np.random.SeedSequence(args.seed).generate_state(sum(copies)).tolist()
+    meta: dict[str, Any] = {
+        "command": command_line(args), "seed": args.seed, "task": "aggregate", "backend": "pointmass",
+        "algorithm": "PPO, parameters shared over drones (stable-baselines3 "
+                     f"{stable_baselines3.__version__}, SuperSuit vector env, VecNormalize)",
+        "args": {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(args).items()},
+        "alive_bonus": alive_bonus, "hardware": hardware(),
+    }
+    deadline = None if args.max_minutes is None else time.monotonic() + 60.0 * args.max_minutes
+    logger = configure(str(out), ["csv"])
+    schedule = LinearDecay(args.learning_rate, args.total_steps, args.lr_floor)
+    callback = make_callback(args, out, deadline, meta, schedule)
+    start = time.perf_counter()
+    model, venv, stages = None, None, []
+    # curriculum: an equal share of the steps per swarm size, the same number of slots throughout
+    for stage, n in enumerate(args.sizes):
+        first = sum(copies[:stage])
+        with warnings.catch_warnings():  # SB3 asks each VecEnv for a render_mode; SuperSuit's has none
+            warnings.filterwarnings("ignore", message="The `render_mode` attribute is not defined")
+            vec = make_vec_env(n, copies[stage], env_seeds[first:first + copies[stage]], args, alive_bonus)
+            stage_env = VecNormalize(vec, gamma=args.gamma, clip_obs=10.0)
+        if venv is not None:  # carry the running statistics over
+            stage_env.obs_rms, stage_env.ret_rms = venv.obs_rms, venv.ret_rms
+        venv = stage_env
+        if model is None:
+            model = PPO("MlpPolicy", venv, learning_rate=schedule, n_steps=args.n_steps,
+                        batch_size=args.batch_size, n_epochs=args.n_epochs, gamma=args.gamma,
+                        gae_lambda=args.gae_lambda, clip_range=args.clip_range, ent_coef=args.ent_coef,
+                        policy_kwargs={"net_arch": {"pi": list(args.hidden), "vf": list(args.hidden)},
+                                       "activation_fn": torch.nn.Tanh, "log_std_init": args.log_std_init},
+                        device="cpu", seed=None, verbose=0)
+            model.set_logger(logger)
+        else:
+            model.set_env(venv)
+        log.info("stage %d: n = %d, %d copies, %d agent-steps", stage, n, copies[stage],
+                 args.total_steps // len(args.sizes))
+        model.learn(args.total_steps // len(args.sizes), callback=callback, reset_num_timesteps=False)
+        stages.append({"n": n, "copies": copies[stage], "until_agent_steps": int(model.num_timesteps)})
+        if deadline is not None and time.monotonic() >= deadline:
+            log.info("stopped at the %.0f-minute limit after %d agent-steps", args.max_minutes,
+                     model.num_timesteps)
+            break
+    callback.close()
+    wall = time.perf_counter() - start
+    draw_learning_curve(out)
+    actor = export_actor(model, venv)
+    meta.update(agent_steps=int(model.num_timesteps), wall_s=wall, stages=stages,
+                parameters=actor.n_parameters(), checkpoint=str(checkpoint))
+    save_actor(actor, checkpoint, **meta)
+    if args.eval_seeds:
+        meta["evaluation"] = evaluate(checkpoint, args.eval_sizes, args.eval_seeds, out / "eval")
+    write_json(checkpoint.with_suffix(".json"), meta)
+    venv.close()
+    return Trained(meta, model, venv)
+
+
+def evaluate(checkpoint: Path, sizes: tuple[int, ...], seeds: int, out: Path) -> list[dict[str, Any]]:
+    """The learned actor against the shepherding scheme through the harness (aggregate, point masses).
+
+    Seeds start at 1000, away from the training envs' seeds.
+    """
+    from herdsim.envs.bench import Grid, leaderboard, leaderboard_markdown, run_grid
+    from herdsim.envs.io import write_text
+
+    grid = Grid(policies=(f"learned:{checkpoint}", "shepherding"), tasks=("aggregate",), sizes=sizes,
+                seeds=tuple(range(1000, 1000 + seeds)))
+    report = run_grid(grid, out, workers=1, progress=False, force=True)
+    board = leaderboard(report.rows, grid)
+    write_text(out / "leaderboard.md", leaderboard_markdown(board))
+    keep = ("policy", "n", "seeds", "success", "success_count", "fragmented", "collisions", "m1", "m1_ci",
+            "m2", "m2_ci", "return")
+    return [{k: e[k] for k in keep} for e in board]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the sub-command on its own (``python -m herdsim.scripts.train``)."""
+    parser = argparse.ArgumentParser(prog="herdsim train", description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,148 @@
+"""The learned baseline: a smoke PPO run (finite losses, an exact weights-only export, harness evaluation),
+the training wrapper's episode semantics, and the shipped checkpoint."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("supersuit")
+torch = pytest.importorskip("torch")
+
+from herdsim.controllers.learned import (  # noqa: E402
+    FORMAT,
+    MLPActor,
+    load_actor,
+    load_policy,
+    save_actor,
+    shipped_path,
+)
+from herdsim.envs.bench import Cell, EpisodeOptions, run_cell  # noqa: E402
+from herdsim.envs.pettingzoo_env import HerdParallelEnv  # noqa: E402
+from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig  # noqa: E402
+from herdsim.envs.tasks import TerminationParams  # noqa: E402
+from herdsim.scripts.train import Args, TeamEpisode, command_line, default_alive_bonus, train  # noqa: E402
+
+
+def read_csv(path: str) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train")
+    args = Args(total_steps=4096, sizes=(4, 8), agents=8, n_steps=128, batch_size=256, n_epochs=2,
+                episode_seconds=2.0, checkpoint_every=2048, eval_seeds=2, eval_sizes=(6,), out=str(out))
+    return args, train(args)
+
+
+def test_smoke_training_logs_finite_losses(smoke):
+    args, trained = smoke
+    rows = read_csv(f"{args.out}/progress.csv")
+    assert len(rows) == 4096 // (8 * 128)  # one row per update
+    updated = [r for r in rows if r["train/value_loss"]]
+    assert len(updated) >= 3
+    for key in ("train/value_loss", "train/policy_gradient_loss", "train/entropy_loss", "train/approx_kl"):
+        assert all(math.isfinite(float(r[key])) for r in updated), key
+    episodes = read_csv(f"{args.out}/episodes.csv")
+    assert episodes and all(math.isfinite(float(e["return"])) for e in episodes)
+    assert {int(e["n"]) for e in episodes} == {4, 8}  # both curriculum stages ran
+    meta = trained.meta
+    assert meta["agent_steps"] == 4096 and meta["wall_s"] > 0 and meta["seed"] == 0
+    assert "cores" in meta["hardware"]
+    assert meta["stages"] == [{"n": 4, "copies": 2, "until_agent_steps": 2048},
+                              {"n": 8, "copies": 1, "until_agent_steps": 4096}]
+    assert meta["command"] == command_line(args) and "--total-steps 4096" in meta["command"]
+
+
+def test_checkpoint_reloads_and_acts_as_the_sb3_policy(smoke):
+    args, trained = smoke
+    path = f"{args.out}/policy.pt"
+    policy = load_policy(path)
+    core = SwarmCore(SwarmEnvConfig(n_drones=8))
+    obs, _ = core.reset(np.random.default_rng(5))
+    for _ in range(20):  # a few states with moving neighbours
+        obs = core.step(policy(obs)).obs
+    expected, _ = trained.model.predict(trained.vec_normalize.normalize_obs(obs), deterministic=True)
+    ours = np.clip(policy(obs), core.action_low, core.action_high)
+    np.testing.assert_allclose(ours, expected, rtol=1e-5, atol=1e-5)
+    again = load_policy(path)
+    np.testing.assert_array_equal(again(obs), policy(obs))
+    # inputs constant on point masses (vertical velocity, altitude error) are cut off, so that the MuJoCo
+    # backend's small altitude errors do not reach the network through a near-zero training variance
+    layout = core.layout
+    lifted = obs.copy()
+    lifted[:, layout.slices["altitude_error"]] = 0.3
+    lifted[:, layout.slices["velocity"].start + 2] = -0.2  # vz
+    np.testing.assert_array_equal(policy(lifted), policy(obs))
+    assert float(policy.actor.obs_var[layout.slices["altitude_error"]][0]) == 1.0
+    meta = json.loads(Path(f"{args.out}/policy.json").read_text())
+    assert meta["checkpoint"] == path and meta["parameters"] == policy.actor.n_parameters() < 20_000
+
+
+def test_learned_policy_runs_through_the_harness(smoke):
+    args, trained = smoke
+    row = run_cell(Cell(f"learned:{args.out}/policy.pt", "aggregate", None, 6, 0, "pointmass"),
+                   EpisodeOptions(episode_seconds=1.0))
+    assert row["steps"] == 50 and math.isfinite(row["return"])
+    evaluation = trained.meta["evaluation"]
+    assert [(e["policy"], e["n"], e["seeds"]) for e in evaluation] == [
+        (f"learned:{args.out}/policy.pt", 6, 2), ("shepherding", 6, 2)]
+
+
+def test_checkpoints_never_unpickle_objects(tmp_path):
+    actor = MLPActor(41, 2, (8,))
+    save_actor(actor, tmp_path / "ok.pt", note="plain values only")
+    loaded, info = load_actor(tmp_path / "ok.pt")
+    assert info == {"note": "plain values only"} and loaded.hidden == [8]
+    torch.save({"format": FORMAT, "payload": np.random.default_rng(0)}, tmp_path / "object.pt")  # an object
+    with pytest.raises(ValueError, match="weights-only"):
+        load_actor(tmp_path / "object.pt")
+    torch.save({"format": "other"}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="not a herdsim actor checkpoint"):
+        load_actor(tmp_path / "other.pt")
+
+
+def test_team_episode_ends_for_everyone_on_a_loss_and_adds_the_alive_bonus():
+    bonus = default_alive_bonus()
+    assert bonus == pytest.approx(4.55)
+    # a collision distance above the start spacing: drones collide on the first step
+    close = TeamEpisode(HerdParallelEnv(n_drones=6, termination=TerminationParams(collision_distance=4.5)),
+                        bonus, team=True)
+    close.reset(seed=0)
+    _, rewards, terms, truncs, infos = close.step({a: np.zeros(2, np.float32) for a in close.possible_agents})
+    assert all(terms.values()) and not any(truncs.values()) and close.agents == []
+    summary = infos["drone_0"]["herd_episode"]
+    assert summary["lost"] >= 2 and summary["n"] == 6 and summary["seconds"] == pytest.approx(0.02)
+    assert min(rewards.values()) < -10 + bonus  # the lost drones pay the termination penalty
+    short = TeamEpisode(HerdParallelEnv(n_drones=6, episode_seconds=0.1), bonus, team=True)
+    short.reset(seed=0)
+    raw = HerdParallelEnv(n_drones=6, episode_seconds=0.1)
+    raw.reset(seed=0)
+    zero = {a: np.zeros(2, np.float32) for a in short.possible_agents}
+    for _ in range(5):
+        _, rewards, terms, truncs, infos = short.step(zero)
+        _, raw_rewards, *_ = raw.step(zero)
+        assert rewards == pytest.approx({a: r + bonus for a, r in raw_rewards.items()})
+    assert all(truncs.values()) and not any(terms.values())
+    assert all(infos[a]["TimeLimit.truncated"] for a in infos)
+    assert infos["drone_0"]["herd_episode"]["lost"] == 0
+
+
+def test_shipped_checkpoint_keeps_twenty_drones_together():
+    path = shipped_path("ppo")
+    if not path.exists():
+        pytest.skip("no shipped checkpoint yet (herdsim train writes it)")
+    assert path.stat().st_size < 3_000_000
+    meta = json.loads(path.with_suffix(".json").read_text())
+    for key in ("command", "seed", "wall_s", "hardware", "agent_steps", "evaluation"):
+        assert key in meta, key
+    row = run_cell(Cell("ppo", "aggregate", None, 20, 1000, "pointmass"), EpisodeOptions())
+    assert row["success"] == 1 and row["collisions"] == 0 and row["sim_seconds"] == pytest.approx(30.0)
