@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from herdsim.envs.pettingzoo_env import VERSION
-from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig
+from herdsim.envs.swarm_env import CoreBackedEnv, SwarmCore, SwarmEnvConfig
 from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
 
 ENV_IDS = {"aggregate": f"herdsim/Aggregate-v{VERSION}", "track": f"herdsim/Track-v{VERSION}",
@@ -23,7 +23,7 @@ ENV_IDS = {"aggregate": f"herdsim/Aggregate-v{VERSION}", "track": f"herdsim/Trac
 """Registered Gymnasium ids by task."""
 
 
-class HerdGymEnv(gymnasium.Env):
+class HerdGymEnv(CoreBackedEnv, gymnasium.Env):
     """Drone swarm (Sun, Gu & Lü 2024) controlled as one agent. Version 0.
 
     The same core, spaces and terms as :class:`~herdsim.envs.pettingzoo_env.HerdParallelEnv`, stacked:
@@ -77,17 +77,6 @@ class HerdGymEnv(gymnasium.Env):
         reward = float(result.reward[acted].sum() / count)
         return result.obs, reward, bool(result.terminated.any()), bool(result.truncated), info
 
-    def state(self) -> np.ndarray:
-        """Global state (the same as the parallel env's ``state()``)."""
-        return self.core.state()
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            return None
-        return self.core.render()
-
-    def close(self) -> None:
-        self.core.close()
 
 
 def register_envs() -> None:

@@ -19,14 +19,14 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig
+from herdsim.envs.swarm_env import CoreBackedEnv, SwarmCore, SwarmEnvConfig
 from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
 
 VERSION = 0
 """Env version (the ``-v0`` of the Gymnasium ids); bump on any change to spaces, dynamics or rewards."""
 
 
-class HerdParallelEnv(ParallelEnv):
+class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
     """Drone swarm (Sun, Gu & Lü 2024), every drone an agent acting simultaneously. Version 0.
 
     **Agents**: ``drone_0`` … ``drone_{n-1}``. A terminated drone gets its last observation, reward and
@@ -197,16 +197,6 @@ class HerdParallelEnv(ParallelEnv):
                 raise ValueError(f"action of {agent!r} must have shape ({k},), got {one.shape}")
         raise ValueError(f"actions must each be a ({k},) array of real numbers")  # mixed dtypes, e.g. objects
 
-    def state(self) -> np.ndarray:
-        return self.core.state()
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            return None
-        return self.core.render()
-
-    def close(self) -> None:
-        self.core.close()
 
 
 def parallel_env(**config: Any) -> HerdParallelEnv:

@@ -523,3 +523,22 @@ __all__ = [
     "live_graph",
     "make_backend",
 ]
+
+
+class CoreBackedEnv:
+    """``state()``, ``render()`` and ``close()`` of an env wrapping a :class:`SwarmCore` (mixed into the
+    PettingZoo and the Gymnasium env, before their API base class)."""
+
+    core: SwarmCore
+    render_mode: str | None
+
+    def state(self) -> np.ndarray:
+        """Global state of the swarm (for centralised critics)."""
+        return self.core.state()
+
+    def render(self) -> np.ndarray | None:
+        """An ``(H, W, 3)`` uint8 frame with ``render_mode="rgb_array"``, else None."""
+        return None if self.render_mode is None else self.core.render()
+
+    def close(self) -> None:
+        self.core.close()

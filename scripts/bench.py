@@ -260,15 +260,3 @@ def fragmentation_figure(board: Sequence[Mapping[str, Any]]):
     ax.tick_params(labelsize=6)
     ax.legend(fontsize=6)
     return fig
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the sub-command on its own (``python -m herdsim.scripts.bench``)."""
-    parser = argparse.ArgumentParser(prog="herdsim bench", description=__doc__.split("\n\n")[0])
-    add_arguments(parser)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

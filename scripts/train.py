@@ -522,15 +522,3 @@ def evaluate(checkpoint: Path, sizes: tuple[int, ...], seeds: int, out: Path) ->
     keep = ("policy", "n", "seeds", "success", "success_count", "fragmented", "collisions", "m1", "m1_ci",
             "m2", "m2_ci", "return")
     return [{k: e[k] for k in keep} for e in board]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run the sub-command on its own (``python -m herdsim.scripts.train``)."""
-    parser = argparse.ArgumentParser(prog="herdsim train", description=__doc__.split("\n\n")[0])
-    add_arguments(parser)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

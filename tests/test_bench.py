@@ -74,7 +74,7 @@ def test_killed_run_resumes_without_repeating_finished_cells(tmp_path):
     out = tmp_path / "bench"
     args = ["--policies", "shepherding", "idle", "--sizes", "6", "--seeds", "0-5", "--seconds", "6",
             "--workers", "1", "--out", str(out), "--no-plots", "--no-progress"]
-    proc = subprocess.Popen([sys.executable, "-m", "herdsim.scripts.bench", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "herdsim.scripts.cli", "bench", *args],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     results = out / "results.csv"
     deadline = time.monotonic() + 60
