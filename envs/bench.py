@@ -38,6 +38,7 @@ import numpy as np
 from scipy import stats
 
 from herdsim.controllers.base import check_choice, check_range
+from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView
 from herdsim.envs import metrics
 from herdsim.envs.io import ensure_writable_dir, write_json
@@ -53,7 +54,7 @@ LEARNED_PREFIX = "learned:"
 DEFAULT_SCENARIO = "default"
 """How a cell without a scenario (the task's default layout) is written in keys and tables."""
 
-KEY_FIELDS = ("policy", "task", "scenario", "n", "seed", "backend")
+KEY_FIELDS = ("policy", "task", "scenario", "n", "seed", "backend", "loss")
 """The fields that identify a cell."""
 
 RESULT_FIELDS = (
@@ -105,18 +106,23 @@ class Cell:
     n: int
     seed: int
     backend: str
+    loss: float = 0.0
+    """Packet-loss probability of the drones' negotiation radio (0: ideal)."""
 
     @property
     def key(self) -> str:
-        """Stable identity, e.g. ``shepherding|aggregate|default|n=20|seed=3|pointmass``."""
+        """Stable identity, e.g. ``shepherding|aggregate|default|n=20|seed=3|pointmass`` (``|loss=0.2`` added
+        for a lossy radio)."""
         scenario = self.scenario or DEFAULT_SCENARIO
-        return f"{self.policy}|{self.task}|{scenario}|n={self.n}|seed={self.seed}|{self.backend}"
+        lossy = f"|loss={self.loss:g}" if self.loss else ""
+        return f"{self.policy}|{self.task}|{scenario}|n={self.n}|seed={self.seed}|{self.backend}{lossy}"
 
     def config(self, options: EpisodeOptions, **overrides: Any) -> SwarmEnvConfig:
         """The environment configuration of this cell."""
+        comms = CommsParams(loss=self.loss) if self.loss else None
         return SwarmEnvConfig(backend=self.backend, n_drones=self.n, task=self.task, scenario=self.scenario,
                               episode_seconds=options.episode_seconds,
-                              control_rate_hz=options.control_rate_hz, **overrides)
+                              control_rate_hz=options.control_rate_hz, comms=comms, **overrides)
 
 
 @dataclass(frozen=True)
@@ -135,12 +141,14 @@ class Grid:
     """Episode seeds (the same seed gives every policy the same start)."""
     backends: tuple[str, ...] = ("pointmass",)
     """Physics backends."""
+    losses: tuple[float, ...] = (0.0,)
+    """Packet-loss probabilities of the negotiation radio to sweep (robustness: degradation curves)."""
     options: EpisodeOptions = field(default_factory=EpisodeOptions)
     """Settings shared by every cell."""
 
     def __post_init__(self) -> None:
         owner = "Grid"
-        for name in ("policies", "tasks", "scenarios", "sizes", "seeds", "backends"):
+        for name in ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", "losses"):
             value = tuple(dict.fromkeys(getattr(self, name)))  # de-duplicated, order kept
             if not value:
                 raise ValueError(f"{owner}.{name} is empty: give at least one value")
@@ -159,14 +167,16 @@ class Grid:
                 if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                     raise ValueError(f"{owner}.{name} holds {value!r}: every entry must be an integer "
                                      f">= {low}")
+        for loss in self.losses:
+            check_range(owner, "losses", loss, 0.0, 1.0, high_open=True)
         if not isinstance(self.options, EpisodeOptions):
             raise ValueError(f"{owner}.options must be an EpisodeOptions, got {type(self.options).__name__}")
 
     def cells(self) -> list[Cell]:
         """Every cell, seeds innermost (a partial run covers whole groups early)."""
-        return [Cell(policy, task, scenario, int(n), int(seed), backend)
+        return [Cell(policy, task, scenario, int(n), int(seed), backend, float(loss))
                 for backend in self.backends for task in self.tasks for scenario in self.scenarios
-                for n in self.sizes for policy in self.policies for seed in self.seeds]
+                for n in self.sizes for loss in self.losses for policy in self.policies for seed in self.seeds]
 
     def describe(self) -> dict[str, Any]:
         """Plain-dict view (for result files)."""
@@ -192,7 +202,7 @@ class Grid:
             if values.get(name) is None:
                 continue
             value = values[name]
-            items = [value] if isinstance(value, (str, int)) else list(value)
+            items = [value] if isinstance(value, (str, int, float)) else list(value)
             if name == "seeds":
                 items = parse_seeds(items)
             elif name == "scenarios":
@@ -616,16 +626,18 @@ def _execute_ray(cells: Sequence[Cell], options: EpisodeOptions, address: str | 
 # ------------------------------------------------------------------------------------------------
 # the leaderboard
 
-GROUP_FIELDS = ("task", "backend", "scenario", "n", "policy")
+GROUP_FIELDS = ("task", "backend", "scenario", "n", "loss", "policy")
 """A leaderboard row aggregates the seeds of one of these combinations."""
 
 RATE_FIELDS = ("success", "fragmented")
 """0/1 results shown as counts over the seeds."""
 
 LEADERBOARD_COLUMNS = {
-    "success": "intact & one group", "fragmented": "fragmented", "collisions": "collisions",
+    "success": "intact & one group", "fragmented": "fragmented", "components": "components",
+    "collisions": "collisions",
     "m1": "M1 [m]", "m2": "M2 [m]", "void": "void", "min_distance_episode": "min dist [m]",
-    "settle_time": "settle [s]", "tracking_error": "track err [m]", "return": "return", "wall_s": "wall [s]",
+    "settle_time": "settle [s]", "tracking_error": "track err [m]", "negotiation_pos_error": "neg. err [m]",
+    "return": "return", "wall_s": "wall [s]",
 }
 """Result field → leaderboard header (columns with no finite value are left out of the table)."""
 
@@ -646,7 +658,7 @@ def mean_interval(values: Iterable[float], level: float = 0.95) -> tuple[float, 
 
 
 def leaderboard(rows: Iterable[Mapping[str, Any]], grid: Grid | None = None) -> list[dict[str, Any]]:
-    """One entry per (task, backend, scenario, n, policy): seed counts, rates and mean ± 95 % interval.
+    """One entry per (task, backend, scenario, n, loss, policy): seed counts, rates and mean ± 95 % interval.
 
     Args:
         rows: cell rows (from :func:`run_grid` or ``results.csv``).
@@ -673,6 +685,7 @@ def leaderboard(rows: Iterable[Mapping[str, Any]], grid: Grid | None = None) -> 
         entries.append(entry)
     if grid is not None:
         rank = {"task": grid.tasks, "backend": grid.backends, "n": grid.sizes, "policy": grid.policies,
+                "loss": grid.losses,
                 "scenario": tuple(s or DEFAULT_SCENARIO for s in grid.scenarios)}
         entries.sort(key=lambda e: tuple(_index(rank[f], e[f]) for f in GROUP_FIELDS))
     return entries
@@ -686,10 +699,13 @@ def leaderboard_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
     """The leaderboard as a Markdown table: ``k/N`` for rates, ``mean ± half-width`` otherwise."""
     shown = [name for name in LEADERBOARD_COLUMNS
              if name in RATE_FIELDS or any(math.isfinite(e[name]) for e in entries)]
-    head = ["policy", "task", "backend", "scenario", "n", "seeds", *(LEADERBOARD_COLUMNS[c] for c in shown)]
+    identity = ["policy", "task", "backend", "scenario", "n"]
+    if any(e["loss"] for e in entries):
+        identity.append("loss")
+    head = [*identity, "seeds", *(LEADERBOARD_COLUMNS[c] for c in shown)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for e in entries:
-        cells = [str(e[f]) for f in ("policy", "task", "backend", "scenario", "n", "seeds")]
+        cells = [f"{e[f]:g}" if f == "loss" else str(e[f]) for f in (*identity, "seeds")]
         for name in shown:
             if name in RATE_FIELDS:
                 cells.append(f"{e[f'{name}_count']}/{e['seeds']}")

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from herdsim.controllers.base import check_choice, check_range
+from herdsim.controllers.comms import CommsParams, LossyNegotiator
 from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph
 from herdsim.controllers.negotiation import NegotiationParams, Negotiator, stable_substeps
 from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
@@ -110,6 +111,8 @@ class SwarmEnvConfig:
     """Add ``metrics.snapshot`` to the infos every this many steps (0: only at the episode's end)."""
     flight: Any = None
     """MuJoCo backend only: a ``herdsim.envs.quadrotor.FlightConfig`` (None: its defaults)."""
+    comms: CommsParams | None = None
+    """The drones' negotiation radio: packet loss, delay, bandwidth (None: ideal, as in the paper)."""
     wind: WindConfig | None = None
     """MuJoCo backend only: constant wind and gusts, redrawn from the episode's generator at each reset."""
     vehicles: VehicleRandomization | None = None
@@ -159,7 +162,7 @@ class SwarmEnvConfig:
             if not isinstance(getattr(self, name), kind):
                 got = type(getattr(self, name)).__name__
                 raise ValueError(f"{owner}.{name} must be a {kind.__name__}, got {got}")
-        for name, kind in (("wind", WindConfig), ("vehicles", VehicleRandomization)):
+        for name, kind in (("comms", CommsParams), ("wind", WindConfig), ("vehicles", VehicleRandomization)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
                 raise ValueError(f"{owner}.{name} must be a {kind.__name__} or None, got {type(value).__name__}")
@@ -335,6 +338,8 @@ class SwarmCore:
         xy = self._positions[:, :2]
         reference = self.episode.reference
         informed = self.episode.informed if reference is not None else None
+        if c.comms is not None:  # a lossy radio draws its packet fates from the episode's generator
+            self.negotiator = LossyNegotiator(c.negotiation_params, c.comms, rng)
         self.negotiator.reset(xy, informed=informed, reference=reference)
         graph = metric_graph(xy, c.sensing_range)
         if self.negotiator.params.init_time > 0:

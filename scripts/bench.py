@@ -32,6 +32,7 @@ from herdsim.envs.bench import (
     BASE_POLICIES,
     DEFAULT_SCENARIO,
     LEARNED_PREFIX,
+    RATE_FIELDS,
     Cell,
     Grid,
     leaderboard,
@@ -53,6 +54,11 @@ SIZE_METRICS = {"success": "intact & one group [fraction]", "m1": "M1 uniformity
                 "return": "return per drone"}
 """Panels of the size plot: result field → axis label."""
 
+DEGRADATION_METRICS = {"success": "intact & one group [fraction]", "components": "components",
+                       "negotiation_pos_error": "negotiation error [m]", "collisions": "collisions",
+                       "tracking_error": "tracking error [m]"}
+"""Panels of the degradation plot (metrics against the radio's packet loss)."""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None, help="TOML file with the grid and run options")
@@ -64,6 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"initial layouts, or '{DEFAULT_SCENARIO}' for each task's own (default)")
     parser.add_argument("--sizes", nargs="+", type=int, default=None, help="swarm sizes n (default: 20)")
     parser.add_argument("--seeds", nargs="+", default=None, help="seeds and ranges, e.g. 0-19 (default: 0-4)")
+    parser.add_argument("--losses", nargs="+", type=float, default=None,
+                        help="packet-loss probabilities of the negotiation radio to sweep (default: 0)")
     parser.add_argument("--backends", nargs="+", default=None,
                         help="pointmass and/or mujoco (default: pointmass)")
     parser.add_argument("--seconds", dest="episode_seconds", type=float, default=None,
@@ -98,7 +106,7 @@ def load_config(path: str | Path) -> dict[str, Any]:
 def resolve(args: argparse.Namespace) -> tuple[Grid, dict[str, Any]]:
     """The grid and the run settings from a TOML file (if given) overridden by the flags."""
     values: dict[str, Any] = load_config(args.config) if args.config else {}
-    grid_flags = ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", "episode_seconds")
+    grid_flags = ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", "losses", "episode_seconds")
     for name in (*grid_flags, *RUN_KEYS):
         if getattr(args, name, None) is not None:
             values[name] = getattr(args, name)
@@ -114,6 +122,8 @@ def command_line(grid: Grid, settings: Mapping[str, Any]) -> str:
              "--scenarios", *(s or DEFAULT_SCENARIO for s in grid.scenarios),
              "--sizes", *map(str, grid.sizes), "--seeds", *_seed_ranges(grid.seeds),
              "--backends", *grid.backends]
+    if grid.losses != (0.0,):
+        parts += ["--losses", *(f"{loss:g}" for loss in grid.losses)]
     if grid.options.episode_seconds is not None:
         parts += ["--seconds", f"{grid.options.episode_seconds:g}"]
     parts += ["--out", str(settings["out"])]
@@ -182,13 +192,23 @@ def run(args: argparse.Namespace) -> int:
 
 
 def draw(board: Sequence[Mapping[str, Any]], out: Path) -> list[str]:
-    """Metric-vs-size figures (one per task, backend and scenario) and the fragmentation rates."""
+    """Metric-vs-size figures (per task, backend, scenario and radio loss), degradation curves against the
+    packet loss where the grid sweeps it, and the fragmentation rates."""
     from herdsim.scripts.figures import save
 
     written = []
-    for (task, backend, scenario), entries in _split(board, ("task", "backend", "scenario")).items():
-        fig = size_figure(entries, f"{task}, {backend}, scenario {scenario}")
-        written.append(save(fig, out / f"size_{task}_{backend}_{scenario}.png"))
+    for (task, backend, scenario, loss), entries in _split(board, ("task", "backend", "scenario", "loss")).items():
+        lossy = f", loss {loss:g}" if loss else ""
+        fig = sweep_figure(entries, "n", SIZE_METRICS, f"{task}, {backend}, scenario {scenario}{lossy}",
+                           "swarm size n")
+        suffix = f"_loss{loss:g}" if loss else ""
+        written.append(save(fig, out / f"size_{task}_{backend}_{scenario}{suffix}.png"))
+    for (task, backend, scenario, n), entries in _split(board, ("task", "backend", "scenario", "n")).items():
+        if len({e["loss"] for e in entries}) > 1:
+            fig = sweep_figure(entries, "loss", DEGRADATION_METRICS,
+                               f"degradation: {task}, {backend}, scenario {scenario}, n = {n}",
+                               "packet loss of the negotiation radio")
+            written.append(save(fig, out / f"degradation_{task}_{backend}_{scenario}_n{n}.png"))
     written.append(save(fragmentation_figure(board), out / "fragmentation.png"))
     return written
 
@@ -212,25 +232,27 @@ def _colour(policy: str, index: int) -> str:
     return known.get(policy, SPARE_COLOURS[index % len(SPARE_COLOURS)])
 
 
-def size_figure(entries: Sequence[Mapping[str, Any]], title: str):
-    """Panels of :data:`SIZE_METRICS` against n, one line per policy (error bars: 95 % intervals)."""
+def sweep_figure(entries: Sequence[Mapping[str, Any]], x: str, panels: Mapping[str, str], title: str,
+                 xlabel: str):
+    """One panel per metric of ``panels`` against the entry field ``x``, one line per policy (error bars:
+    95 % intervals)."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(SIZE_METRICS), figsize=(3.2 * len(SIZE_METRICS), 2.8),
-                             layout="constrained")
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 2.8), layout="constrained")
     for k, (policy, rows) in enumerate(_split(entries, ("policy",)).items()):
-        rows = sorted(rows, key=lambda e: e["n"])
-        n = np.array([e["n"] for e in rows])
-        for ax, name in zip(axes, SIZE_METRICS, strict=True):
+        rows = sorted(rows, key=lambda e: e[x])
+        xs = np.array([e[x] for e in rows])
+        for ax, name in zip(axes, panels, strict=True):
             mean = np.array([e[name] for e in rows], dtype=float)
-            half = None if name == "success" else np.nan_to_num([e[f"{name}_ci"] for e in rows])
-            ax.errorbar(n, mean, yerr=half, marker="o", ms=3, lw=1, capsize=2, color=_colour(policy[0], k),
+            half = None if name in RATE_FIELDS else np.nan_to_num([e[f"{name}_ci"] for e in rows])
+            ax.errorbar(xs, mean, yerr=half, marker="o", ms=3, lw=1, capsize=2, color=_colour(policy[0], k),
                         label=policy[0])
-    for ax, label in zip(axes, SIZE_METRICS.values(), strict=True):
-        ax.set_xlabel("swarm size n", fontsize=7)
+    for ax, (name, label) in zip(axes, panels.items(), strict=True):
+        ax.set_xlabel(xlabel, fontsize=7)
         ax.set_ylabel(label, fontsize=7)
         ax.tick_params(labelsize=6)
-    axes[0].set_ylim(-0.05, 1.05)
+        if name in RATE_FIELDS:
+            ax.set_ylim(-0.05, 1.05)
     axes[0].legend(fontsize=6)
     fig.suptitle(title, fontsize=8)
     return fig

@@ -176,3 +176,36 @@ def test_ray_runs_the_same_cells():
     assert len(rows) == 2
     for row in rows:
         assert row["m2"] == local[row["key"]]["m2"] and row["return"] == local[row["key"]]["return"]
+
+
+def test_packet_loss_sweep_degrades_the_negotiation_and_draws_curves(tmp_path):
+    """Issue 6 through the harness: a lossy radio is one more grid axis with its own rows and curves."""
+    grid = Grid(policies=("shepherding",), sizes=(10,), seeds=(0, 1), losses=(0.0, 0.6),
+                options=EpisodeOptions(episode_seconds=6.0))
+    report = run_grid(grid, tmp_path, workers=1, progress=False)
+    keys = sorted(report.ran)
+    assert len(keys) == 4 and sum("|loss=0.6" in k for k in keys) == 2
+    board = leaderboard(report.rows, grid)
+    assert [(e["loss"], e["seeds"]) for e in board] == [(0.0, 2), (0.6, 2)]
+    ideal, lossy = board
+    assert lossy["negotiation_pos_error"] > ideal["negotiation_pos_error"]  # the radio's losses show
+    assert lossy["success_count"] == 2  # and the swarm still holds together
+    assert "| n | loss | seeds |" in leaderboard_markdown(board).splitlines()[0]
+    written = bench_cli.draw(board, tmp_path)
+    assert any("degradation_aggregate_pointmass_default_n10.png" in w for w in written)
+    assert (tmp_path / "degradation_aggregate_pointmass_default_n10.png").stat().st_size > 10_000
+
+
+def test_lossy_radio_episode_is_seeded():
+    from herdsim.controllers.comms import CommsParams, LossyNegotiator
+
+    config = SwarmEnvConfig(n_drones=8, comms=CommsParams(loss=0.3), episode_seconds=1.0)
+    runs = []
+    for _ in range(2):
+        core = SwarmCore(config)
+        obs, _ = core.reset(np.random.default_rng(4))
+        assert isinstance(core.negotiator, LossyNegotiator)
+        for _ in range(10):
+            obs = core.step(np.zeros((8, 2))).obs
+        runs.append(obs)
+    np.testing.assert_array_equal(runs[0], runs[1])
