@@ -1,8 +1,9 @@
 """Neighbour graphs: the metric graph within r_s and the line-of-sight subset (SPEC §1, §3).
 
 Every graph is an edge list of *directed* pairs ``(i, j)``, both directions present, sorted by ``i``
-so that per-robot sums are ``np.bincount`` reductions. Nothing here builds an ``n × n`` matrix: the
-metric pairs come from a ``scipy.spatial.cKDTree``, so a graph costs O(n·k) for k neighbours.
+so that per-robot sums are ``np.bincount`` reductions. Large swarms find the metric pairs with a
+``scipy.spatial.cKDTree``, so a graph costs O(n·k) for k neighbours; small ones (n ≤ ``DENSE_MAX``) from
+the dense distance table, which is faster there.
 """
 
 from __future__ import annotations
@@ -69,6 +70,11 @@ def segment_sum(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return np.stack([np.bincount(index, weights=values[:, c], minlength=n) for c in range(values.shape[1])], 1)
 
 
+DENSE_MAX = 64
+"""Swarms up to this size find their metric pairs from the dense ``n × n`` distance table (a few µs of
+numpy at n = 50); larger ones use a ``cKDTree`` (O(n·k)). Both give the same edges in the same order."""
+
+
 def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
     """Metric neighbours ``N_i = {j ≠ i : ‖p_i − p_j‖ < radius}`` (eq. 2).
 
@@ -77,21 +83,37 @@ def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
         radius: sensing range r_s in metres (strict inequality, as in the paper).
 
     Returns:
-        The symmetric graph as a directed edge list sorted by receiving robot.
+        The symmetric graph as a directed edge list sorted by receiving robot, then by neighbour.
     """
     positions = np.asarray(positions, dtype=float)
     n = positions.shape[0]
-    pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray").reshape(-1, 2)
-    i = np.concatenate((pairs[:, 0], pairs[:, 1]))
-    j = np.concatenate((pairs[:, 1], pairs[:, 0]))
-    order = np.argsort(i)
-    i, j = i[order], j[order]
+    i, j = _candidate_pairs(positions, radius)
     offset = np.take(positions, j, axis=0) - np.take(positions, i, axis=0)
     distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
-    if distance.size and distance.max() >= radius:  # query_pairs is inclusive (≤ r); eq. 2 is strict
+    if distance.size and distance.max() >= radius:  # candidates are inclusive (≤ r); eq. 2 is strict
         keep = distance < radius
         i, j, offset, distance = i[keep], j[keep], offset[keep], distance[keep]
     return NeighbourGraph(n, i, j, offset, distance, np.arctan2(offset[:, 1], offset[:, 0]))
+
+
+def _candidate_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(i, j)`` int64 directed pairs with ``‖p_j − p_i‖ ≤ radius`` (a superset of eq. 2's strict
+    neighbours), ``i ≠ j``, sorted by ``i`` then ``j``."""
+    n = positions.shape[0]
+    if n <= DENSE_MAX:
+        squared = np.zeros((n, n))
+        for x in positions.T:  # one coordinate at a time: faster than an (n, n, d) broadcast
+            delta = x[None, :] - x[:, None]
+            squared += delta * delta
+        close = squared <= radius * radius * (1.0 + 1e-12)
+        np.fill_diagonal(close, False)
+        i, j = np.nonzero(close)
+        return i.astype(np.int64, copy=False), j.astype(np.int64, copy=False)
+    pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray").reshape(-1, 2).astype(np.int64)
+    i = np.concatenate((pairs[:, 0], pairs[:, 1]))
+    j = np.concatenate((pairs[:, 1], pairs[:, 0]))
+    order = np.argsort(i * n + j)
+    return i[order], j[order]
 
 
 def sector_index(azimuth: np.ndarray, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:
@@ -105,7 +127,11 @@ def sector_index(azimuth: np.ndarray, n_sectors: int, heading: float | np.ndarra
     Returns:
         ``(e,)`` int64 sector indices in ``[0, m)``.
     """
-    relative = np.mod(azimuth - heading, TWO_PI)
+    relative = azimuth - heading
+    if np.ndim(heading) == 0 and heading == 0.0:  # relative ∈ [−π, π]: one wrap is np.mod, 5× cheaper
+        relative = np.where(relative < 0.0, relative + TWO_PI, relative)
+    else:
+        relative = np.mod(relative, TWO_PI)
     return np.minimum((relative * (n_sectors / TWO_PI)).astype(np.int64), n_sectors - 1)
 
 

@@ -125,50 +125,83 @@ def negotiation_acceleration(
     return -coupling + np.where(informed[:, None], -informed_term, neighbour_mean)
 
 
+DENSE_OPERATOR_MAX = 200
+"""Swarms up to this size get the operator as a dense array: building it is a few array writes and a
+dense product beats a sparse one there. Larger swarms get CSR (O(e) memory and work)."""
+
+
 def negotiation_operator(
-    graph: NeighbourGraph, params: NegotiationParams, informed: np.ndarray | None = None, tracking: bool = False
-) -> csr_matrix:
-    """The protocol as one sparse matrix: ``â = K @ [p̂; v̂; â_prev] + forcing`` (eqs. 3, 8a, 8b).
+    graph: NeighbourGraph, params: NegotiationParams, informed: np.ndarray | None = None, tracking: bool = False,
+    dense: bool | None = None,
+) -> csr_matrix | np.ndarray:
+    """The protocol as one matrix: ``â = K @ [p̂; v̂; â_prev] + forcing`` (eqs. 3, 8a, 8b).
 
     The same equations as :func:`negotiation_acceleration`, assembled once per control step so that each
-    sub-step costs one sparse product. Rows of robot i (edges sorted by ``i``) hold, in the stacked
-    ``(3n, d)`` layout: −c1 γ_i on p̂_i and +c1 on each p̂_j; −c2_i γ_i (− 1 free, − c2_i informed) on v̂_i
-    and +c2_i on each v̂_j; in tracking mode 1/γ_i on each â_j of an uninformed robot (eq. 8b); an informed
-    robot also gets −c1 on p̂_i (eq. 8a), its reference terms going into :func:`reference_forcing`.
+    sub-step costs one matrix product. Rows of robot i hold, in the stacked ``(3n, d)`` layout: −c1 γ_i on
+    p̂_i and +c1 on each p̂_j; −c2_i γ_i (− 1 free, − c2_i informed) on v̂_i and +c2_i on each v̂_j; in
+    tracking mode 1/γ_i on each â_j of an uninformed robot (eq. 8b); an informed robot also gets −c1 on
+    p̂_i (eq. 8a), its reference terms going into :func:`reference_forcing`.
+
+    Args:
+        dense: return a dense array (True), CSR (False), or choose by size (None: dense up to
+            :data:`DENSE_OPERATOR_MAX` robots).
 
     Returns:
-        ``(n, 3n)`` CSR matrix K.
+        ``(n, 3n)`` matrix K, a numpy array or a CSR matrix with the same entries.
     """
     n = graph.n
     degree = graph.degree
     gamma = degree.astype(float)
     c2 = velocity_gain(degree, params)
+    informed = np.zeros(n, bool) if informed is None or not tracking else np.asarray(informed, bool)
+    hears = tracking & ~informed & (degree > 0)  # rows carrying the (8b) neighbour-acceleration term
+    diag_p = -params.c1 * (gamma + informed)
+    diag_v = -c2 * (gamma + informed) - (0.0 if tracking else 1.0)
+    if n <= DENSE_OPERATOR_MAX if dense is None else dense:
+        return _dense_operator(graph, params.c1, c2, np.where(hears, 1.0 / np.maximum(gamma, 1.0), 0.0),
+                               diag_p, diag_v, tracking)
     ptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(degree, out=ptr[1:])
     local = np.arange(graph.i.size) - ptr[graph.i]  # index of each edge within its row
-    informed = np.zeros(n, bool) if informed is None or not tracking else np.asarray(informed, bool)
-    hears = tracking & ~informed & (degree > 0)  # rows carrying the (8b) neighbour-acceleration term
     per_row = 2 + 2 * degree + np.where(hears, degree, 0)
     start = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(per_row, out=start[1:])
     data = np.empty(start[-1])
     indices = np.empty(start[-1], dtype=np.int64)
     rows = np.arange(n)
-    data[start[:-1]] = -params.c1 * (gamma + informed)
+    data[start[:-1]] = diag_p
     indices[start[:-1]] = rows
     pos = start[graph.i] + 1 + local
     data[pos], indices[pos] = params.c1, graph.j
-    diag_v = start[:-1] + 1 + degree
-    data[diag_v] = -c2 * (gamma + informed) - (0.0 if tracking else 1.0)
-    indices[diag_v] = n + rows
-    pos = diag_v[graph.i] + 1 + local
+    diag_v_at = start[:-1] + 1 + degree
+    data[diag_v_at] = diag_v
+    indices[diag_v_at] = n + rows
+    pos = diag_v_at[graph.i] + 1 + local
     data[pos], indices[pos] = c2[graph.i], n + graph.j
     if tracking:
         edge_hears = hears[graph.i]
-        pos = (diag_v[graph.i] + 1 + degree[graph.i] + local)[edge_hears]
+        pos = (diag_v_at[graph.i] + 1 + degree[graph.i] + local)[edge_hears]
         data[pos] = 1.0 / gamma[graph.i][edge_hears]
         indices[pos] = 2 * n + graph.j[edge_hears]
     return csr_matrix((data, indices, start), shape=(n, 3 * n))
+
+
+def _dense_operator(
+    graph: NeighbourGraph, c1: float, c2: np.ndarray, hear_weight: np.ndarray, diag_p: np.ndarray,
+    diag_v: np.ndarray, tracking: bool,
+) -> np.ndarray:
+    """:func:`negotiation_operator` as an ``(n, 3n)`` array: the adjacency scaled per block and row."""
+    n = graph.n
+    operator = np.zeros((n, 3 * n))
+    blocks = operator.reshape(n, 3, n)
+    blocks[graph.i, 0, graph.j] = c1
+    blocks[:, 1, :] = blocks[:, 0, :] * (c2 / c1)[:, None]
+    if tracking:
+        blocks[:, 2, :] = blocks[:, 0, :] * (hear_weight / c1)[:, None]
+    rows = np.arange(n)
+    blocks[rows, 0, rows] = diag_p
+    blocks[rows, 1, rows] = diag_v
+    return operator
 
 
 def reference_forcing(

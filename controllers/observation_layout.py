@@ -71,6 +71,15 @@ class ObservationLayout:
             start += size
         return out
 
+    @functools.cached_property
+    def sector_columns(self) -> np.ndarray:
+        """``(m, 5)`` int64: the columns of sector k's relative position (x, y), relative velocity (x, y)
+        and presence flag in the flat observation."""
+        s, k = self.slices, np.arange(self.n_sectors)[:, None]
+        first = np.array([s["sector_rel_pos"].start, s["sector_rel_pos"].start + 1, s["sector_rel_vel"].start,
+                          s["sector_rel_vel"].start + 1, s["sector_present"].start])
+        return first + k * np.array([2, 2, 2, 2, 1])
+
     @property
     def size(self) -> int:
         """Length obs_dim of the flat observation."""
@@ -128,17 +137,20 @@ def build_observations(
         ``(n, obs_dim)`` float32, a new array, clipped to ±:data:`OBS_LIMIT`.
     """
     n, m = velocities.shape[0], layout.n_sectors
-    obs = np.zeros((n, layout.size), dtype=np.float32)
     s = layout.slices
-    obs[:, s["velocity"]] = velocities
-    obs[:, s["altitude_error"]] = altitude_error[:, None]
-    obs[:, s["centre_offset"]] = centre.p_hat - positions
-    obs[:, s["centre_velocity"]] = centre.v_hat - velocities[:, :2]
-    obs[:, s["centre_acceleration"]] = centre.a_hat
+    obs = np.zeros((n, layout.size), dtype=np.float32)
+    # own state and centre estimates are contiguous in the layout: one write
+    obs[:, :s["centre_acceleration"].stop] = np.concatenate(
+        (velocities, altitude_error[:, None], centre.p_hat - positions, centre.v_hat - velocities[:, :2],
+         centre.a_hat), axis=1)
     obs[:, s["herding"]] = herding[:, None]
     sector = sector_index(los.azimuth, m, heading)
-    layout.get(obs, "sector_rel_pos")[los.i, sector] = los.offset[:, :2]  # get() returns views into obs
-    layout.get(obs, "sector_rel_vel")[los.i, sector] = velocities[los.j, :2] - velocities[los.i, :2]
-    layout.get(obs, "sector_present")[los.i, sector] = 1.0
-    obs[~alive] = 0.0
-    return np.clip(obs, -OBS_LIMIT, OBS_LIMIT, out=obs)
+    # one flat scatter of each edge's relative position, relative velocity and presence into its sector
+    flat = (los.i * layout.size)[:, None] + layout.sector_columns[sector]  # (e, 5)
+    v = velocities[:, :2]
+    obs.reshape(-1)[flat] = np.concatenate(
+        (los.offset[:, :2], np.take(v, los.j, axis=0) - np.take(v, los.i, axis=0), np.ones((los.i.size, 1))), axis=1)
+    if not alive.all():
+        obs[~alive] = 0.0
+    np.minimum(obs, OBS_LIMIT, out=obs)
+    return np.maximum(obs, -OBS_LIMIT, out=obs)

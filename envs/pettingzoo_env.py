@@ -151,31 +151,32 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict of agent name -> action, got {type(actions).__name__}")
         if actions:
-            unknown = [a for a in actions if a not in self._index]
-            if unknown:
+            try:
+                index = [self._index[a] for a in actions]
+            except KeyError:
+                unknown = [a for a in actions if a not in self._index]
                 raise ValueError(f"actions for unknown agents {sorted(map(repr, unknown))}; agents are drone_0 … "
-                                 f"drone_{core.n - 1}")
-            index = [self._index[a] for a in actions]
+                                 f"drone_{core.n - 1}") from None
             stacked[index] = self._stack_actions(actions)
         result = core.step(stacked)
         acting = self.agents
-        idx = np.fromiter((self._index[a] for a in acting), dtype=np.int64, count=len(acting))
-        terminated = result.terminated[idx].tolist()
-        truncated = result.truncated
-        rows = np.stack([result.terms[name][idx] for name in REWARD_TERMS], axis=1).tolist()
+        idx = np.flatnonzero(result.acted)  # the drones of ``acting``, in the same (index) order
+        every = idx.size == core.n
+        terms = np.stack(tuple(result.terms.values()), axis=1)  # (n, terms), in REWARD_TERMS order
+        obs_rows, reward, terminated = ((result.obs, result.reward, result.terminated) if every else
+                                        (result.obs[idx], result.reward[idx], result.terminated[idx]))
         infos = {a: {"reward_terms": dict(zip(REWARD_TERMS, row, strict=True))}
-                 for a, row in zip(acting, rows, strict=True)}
-        for k in np.flatnonzero(result.terminated[idx]):
+                 for a, row in zip(acting, (terms if every else terms[idx]).tolist(), strict=True)}
+        for k in np.flatnonzero(terminated):
             cause = next(c for c in TERMINATION_CAUSES if result.causes[c][idx[k]])
             infos[acting[k]]["termination_cause"] = cause
         if result.info:
             for info in infos.values():
                 info.update(result.info)
-        obs = dict(zip(acting, result.obs[idx], strict=True))
-        rewards = dict(zip(acting, result.reward[idx].tolist(), strict=True))
-        terminations = dict(zip(acting, terminated, strict=True))
-        self.agents = [] if truncated else [a for a, done in zip(acting, terminated, strict=True) if not done]
-        return obs, rewards, terminations, dict.fromkeys(acting, truncated), infos
+        done = terminated.tolist()
+        self.agents = [] if result.truncated else [a for a, d in zip(acting, done, strict=True) if not d]
+        return (dict(zip(acting, obs_rows, strict=True)), dict(zip(acting, reward.tolist(), strict=True)),
+                dict(zip(acting, done, strict=True)), dict.fromkeys(acting, result.truncated), infos)
 
     def _stack_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
         """``(len(actions), act_dim)`` array of the per-agent actions; ``ValueError`` naming a bad one."""

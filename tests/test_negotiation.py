@@ -128,7 +128,7 @@ def test_reference_without_informed_robot_is_rejected():
 
 
 @pytest.mark.parametrize("tracking", [False, True])
-def test_sparse_operator_equals_the_equations(rng, tracking):
+def test_operator_equals_the_equations(rng, tracking):
     """The assembled operator K (used every sub-step) equals eqs. 3 / 8a / 8b term by term."""
     from herdsim.controllers.negotiation import negotiation_operator, reference_forcing
 
@@ -144,7 +144,11 @@ def test_sparse_operator_equals_the_equations(rng, tracking):
     disagreement = g.degree[:, None] * packed - adjacency_matrix(g) @ packed
     expect = negotiation_acceleration(c.p_hat, c.v_hat, c.a_hat, disagreement,
                                       g.degree, c2, params, informed, ref)
-    got = negotiation_operator(g, params, informed, tracking) @ np.vstack([c.p_hat, c.v_hat, c.a_hat])
-    if tracking:
-        got += reference_forcing(c2, informed, params, ref)
-    np.testing.assert_allclose(got, expect, atol=1e-10)
+    stacked = np.vstack([c.p_hat, c.v_hat, c.a_hat])
+    for dense in (True, False):  # small swarms get a dense array, large ones CSR: the same entries
+        got = negotiation_operator(g, params, informed, tracking, dense=dense) @ stacked
+        if tracking:
+            got += reference_forcing(c2, informed, params, ref)
+        np.testing.assert_allclose(got, expect, atol=1e-10)
+    np.testing.assert_array_equal(negotiation_operator(g, params, informed, tracking, dense=True),
+                                  negotiation_operator(g, params, informed, tracking, dense=False).toarray())
