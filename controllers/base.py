@@ -42,9 +42,24 @@ class ReferenceSample:
 
 
 class Reference(Protocol):
-    """A time-varying reference ``t ↦ (p_t, v_t, a_t)`` for the tracking protocol (eq. 8a)."""
+    """A time-varying reference ``t ↦ (p_t, v_t, a_t)`` for the tracking protocol (eq. 8a).
+
+    A reference that also takes a ``(T,)`` array of times and returns ``(T, d)`` arrays says so with a
+    class attribute ``vectorized = True``; :func:`sample_reference` then samples it in one call.
+    """
 
     def __call__(self, t: float) -> ReferenceSample: ...
+
+
+def sample_reference(reference: Reference, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(T, d)`` position, velocity and acceleration of ``reference`` at ``times`` ``(T,)`` (s): one call
+    for a ``vectorized`` reference, one call per time otherwise."""
+    if getattr(reference, "vectorized", False):
+        s = reference(times)
+        return s.position, s.velocity, s.acceleration
+    samples = [reference(float(t)) for t in times]
+    return tuple(np.stack([np.asarray(getattr(s, field), dtype=float) for s in samples])
+                 for field in ("position", "velocity", "acceleration"))
 
 
 @runtime_checkable

@@ -8,6 +8,7 @@ the dense distance table, which is faster there.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +37,7 @@ class NeighbourGraph:
     distance: np.ndarray
     azimuth: np.ndarray
 
-    @property
+    @functools.cached_property
     def degree(self) -> np.ndarray:
         """``(n,)`` int64, number of neighbours of each robot (γ_i of eq. 2)."""
         return np.bincount(self.i, minlength=self.n)

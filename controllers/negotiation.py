@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from herdsim.controllers.base import Reference, check_range
+from herdsim.controllers.base import Reference, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
 
 
@@ -193,21 +193,24 @@ def _dense_operator(
     """:func:`negotiation_operator` as an ``(n, 3n)`` array: the adjacency scaled per block and row."""
     n = graph.n
     operator = np.zeros((n, 3 * n))
-    blocks = operator.reshape(n, 3, n)
-    blocks[graph.i, 0, graph.j] = c1
-    blocks[:, 1, :] = blocks[:, 0, :] * (c2 / c1)[:, None]
+    flat, blocks = operator.reshape(-1), operator.reshape(n, 3, n)
+    flat[graph.i * (3 * n) + graph.j] = c1
+    np.multiply(blocks[:, 0, :], (c2 / c1)[:, None], out=blocks[:, 1, :])
     if tracking:
-        blocks[:, 2, :] = blocks[:, 0, :] * (hear_weight / c1)[:, None]
-    rows = np.arange(n)
-    blocks[rows, 0, rows] = diag_p
-    blocks[rows, 1, rows] = diag_v
+        np.multiply(blocks[:, 0, :], (hear_weight / c1)[:, None], out=blocks[:, 2, :])
+    diagonal = np.arange(n) * (3 * n + 1)
+    flat[diagonal] = diag_p
+    flat[diagonal + n] = diag_v
     return operator
 
 
 def reference_forcing(
     c2: np.ndarray, informed: np.ndarray, params: NegotiationParams, reference: tuple[np.ndarray, ...]
 ) -> np.ndarray:
-    """``(n, d)`` the reference part of eq. 8a, c1 p_t + c2_i v_t + a_t on informed robots (0 elsewhere)."""
+    """``(..., n, d)`` the reference part of eq. 8a, c1 p_t + c2_i v_t + a_t on informed robots (0 elsewhere).
+
+    ``reference`` holds ``p_t, v_t, a_t`` as ``(d,)`` arrays, or ``(..., 1, d)`` for several instants at once.
+    """
     p_t, v_t, a_t = reference
     mask = informed[:, None].astype(float)
     return mask * (params.c1 * p_t + a_t) + (mask * c2[:, None]) * v_t
@@ -269,16 +272,18 @@ class Negotiator:
         params = self.params
         tracking = self.reference is not None
         operator = negotiation_operator(graph, params, self.informed, tracking)
-        c2 = velocity_gain(graph.degree, params) if tracking else None
         h = dt / params.substeps
         n = graph.n
+        if tracking:  # eq. 8a's reference terms of every sub-step, sampled at once: (substeps, n, d)
+            samples = sample_reference(self.reference, t + h * np.arange(params.substeps))
+            forcing = reference_forcing(velocity_gain(graph.degree, params), self.informed, params,
+                                        tuple(x[:, None, :] for x in samples))
         stacked = np.vstack([self.centre.p_hat, self.centre.v_hat, self.centre.a_hat])  # (3n, d)
         p_hat, v_hat, a_hat = stacked[:n], stacked[n:2 * n], stacked[2 * n:]
         for k in range(params.substeps):
             a_new = operator @ stacked
             if tracking:
-                s = self.reference(t + k * h)
-                a_new += reference_forcing(c2, self.informed, params, (s.position, s.velocity, s.acceleration))
+                a_new += forcing[k]
             a_hat[:] = a_new
             v_hat += h * a_new
             p_hat += h * v_hat

@@ -88,30 +88,44 @@ def alignment_weight(r: np.ndarray, params: ShepherdingParams) -> np.ndarray:
     """ã(r) of eq. 16: 1 up to 2 r_b, a raised-cosine fall-off to 0 at r_s, 0 beyond."""
     touch = 2.0 * params.r_b
     phase = np.pi * np.clip((r - touch) / (params.r_s - touch), 0.0, 1.0)
-    sign = -1.0 if params.alignment == "as_printed" else 1.0
-    middle = 0.5 * (1.0 + sign * np.cos(phase))
-    return np.where(r <= touch, 1.0, np.where(r >= params.r_s, 0.0, middle))
+    if params.alignment != "as_printed":  # the clip already gives 1 up to 2 r_b and 0 from r_s, exactly
+        return 0.5 * (1.0 + np.cos(phase))
+    return np.where(r <= touch, 1.0, np.where(r >= params.r_s, 0.0, 0.5 * (1.0 - np.cos(phase))))
 
 
 def saturate(u: np.ndarray, limit: float | None) -> np.ndarray:
     """Scale rows of ``u`` (n, d) so that ‖u_i‖ ≤ ``limit`` (no-op for None)."""
     if limit is None:
         return u
-    norm = np.linalg.norm(u, axis=1, keepdims=True)
-    return u * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
+    norm = np.sqrt(np.einsum("nd,nd->n", u, u))
+    return u * np.minimum(1.0, limit / np.maximum(norm, 1e-12))[:, None]
+
+
+def interaction_terms(los: NeighbourGraph, params: ShepherdingParams) -> np.ndarray:
+    """``(e, d)`` each line-of-sight neighbour's pair force of eq. 13, F(r_ij) (p_j − p_i) / r_ij."""
+    r = np.maximum(los.distance, 1e-9)
+    return (pair_force(r, params) / r)[:, None] * los.offset
+
+
+def alignment_terms(los: NeighbourGraph, relative: np.ndarray, params: ShepherdingParams) -> np.ndarray:
+    """``(e, d)`` each line-of-sight neighbour's alignment term of eq. 15, ã(r_ij)(v_j − v_i), for the
+    ``(e, d)`` relative velocities ``relative`` = v_j − v_i."""
+    return alignment_weight(los.distance, params)[:, None] * relative
 
 
 def interaction_force(los: NeighbourGraph, params: ShepherdingParams) -> np.ndarray:
     """f_inter of eq. 13 summed over line-of-sight neighbours: ``(n, d)``."""
-    r = np.maximum(los.distance, 1e-9)
-    return los.sum_over_edges((pair_force(r, params) / r)[:, None] * los.offset)
+    return los.sum_over_edges(interaction_terms(los, params))
 
 
 def alignment_force(los: NeighbourGraph, velocities: np.ndarray, params: ShepherdingParams) -> np.ndarray:
     """f_align of eq. 15: −Σ_{j ∈ Ñ_i} ã(r_ij)(v_i − v_j), ``(n, d)``."""
-    weight = alignment_weight(los.distance, params)[:, None]
-    relative = np.take(velocities, los.i, axis=0) - np.take(velocities, los.j, axis=0)
-    return -los.sum_over_edges(weight * relative)
+    return los.sum_over_edges(alignment_terms(los, relative_velocities(los, velocities), params))
+
+
+def relative_velocities(graph: NeighbourGraph, velocities: np.ndarray) -> np.ndarray:
+    """``(e, d)`` v_j − v_i of every edge, from ``(n, d)`` velocities."""
+    return np.take(velocities, graph.j, axis=0) - np.take(velocities, graph.i, axis=0)
 
 
 def herding_force(
@@ -128,11 +142,17 @@ def shepherding_acceleration(
     centre: VirtualCentre, params: ShepherdingParams,
 ) -> np.ndarray:
     """The full law u_i = f_inter + f_herd + f_align (eq. 12), saturated if configured: ``(n, d)`` m/s²."""
-    u = (
-        interaction_force(los, params)
-        + herding_force(positions, velocities, herding, centre, params)
-        + alignment_force(los, velocities, params)
-    )
+    return combine(los, positions, velocities, herding, centre, relative_velocities(los, velocities), params)
+
+
+def combine(
+    los: NeighbourGraph, positions: np.ndarray, velocities: np.ndarray, herding: np.ndarray, centre: VirtualCentre,
+    relative: np.ndarray, params: ShepherdingParams,
+) -> np.ndarray:
+    """eq. 12 from its parts, with one sum over the line-of-sight edges for f_inter and f_align:
+    ``(n, d)`` m/s², saturated if configured. ``relative``: ``(e, d)`` v_j − v_i of the edges."""
+    edges = interaction_terms(los, params) + alignment_terms(los, relative, params)
+    u = los.sum_over_edges(edges) + herding_force(positions, velocities, herding, centre, params)
     return saturate(u, params.max_acceleration)
 
 
@@ -196,9 +216,4 @@ class ShepherdingController:
         seen = self.sensing.perceive(state, self.graph, params.heading)
         los, self.herding = line_of_sight(seen.graph, params.n_sectors, params.heading)
         relative = self.sensing.relative_velocities(los, state.velocities)  # v_j − v_i per edge
-        u = (
-            interaction_force(los, params)
-            + herding_force(seen.positions, seen.velocities, self.herding, centre, params)
-            + los.sum_over_edges(alignment_weight(los.distance, params)[:, None] * relative)
-        )
-        return saturate(u, params.max_acceleration)
+        return combine(los, seen.positions, seen.velocities, self.herding, centre, relative, params)

@@ -13,6 +13,7 @@ User layouts go through :func:`from_positions` and get the same validation.
 
 from __future__ import annotations
 
+import functools
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -57,6 +58,8 @@ class StraightLine:
         velocity: ``(d,)`` constant velocity, m/s.
     """
 
+    vectorized = True  # takes a (T,) array of times
+
     start: np.ndarray
     velocity: np.ndarray
 
@@ -88,6 +91,8 @@ class StraightThenCircle:
         straight_time: duration of the straight segment, s.
         radius: circle radius R, metres.
     """
+
+    vectorized = True  # takes a (T,) array of times
 
     start: np.ndarray
     speed: float = 2.0
@@ -143,6 +148,8 @@ class ToTarget:
         speed: travel speed, m/s.
     """
 
+    vectorized = True  # takes a (T,) array of times
+
     start: np.ndarray
     target: np.ndarray
     speed: float = 2.0
@@ -154,20 +161,24 @@ class ToTarget:
         if self.start.shape != self.target.shape:
             raise ValueError("ToTarget.start and .target must have the same dimension")
 
-    @property
+    @functools.cached_property
     def arrival_time(self) -> float:
         """Time at which the target is reached, s."""
         return float(np.linalg.norm(self.target - self.start)) / self.speed
 
+    @functools.cached_property
+    def _velocity(self) -> np.ndarray:
+        """``(d,)`` velocity while moving, m/s."""
+        arrival = self.arrival_time
+        return (self.target - self.start) / arrival if arrival > 0 else np.zeros_like(self.start)
+
     def __call__(self, t: float | np.ndarray) -> ReferenceSample:
         """Sample at time ``t`` (s; scalar → ``(d,)`` arrays, ``(T,)`` → ``(T, d)``)."""
         tt = np.asarray(t, dtype=float)[..., None]
-        arrival = self.arrival_time
-        direction = (self.target - self.start) / arrival if arrival > 0 else np.zeros_like(self.start)
-        moving = (tt >= 0.0) & (tt < arrival)
-        position = self.start + direction * np.clip(tt, 0.0, arrival)
-        velocity = np.where(moving, direction, 0.0)
-        return ReferenceSample(position, velocity, np.zeros_like(velocity))
+        arrival, direction = self.arrival_time, self._velocity
+        travelled = np.minimum(np.maximum(tt, 0.0), arrival)
+        velocity = direction * ((tt >= 0.0) & (tt < arrival))
+        return ReferenceSample(self.start + direction * travelled, velocity, np.zeros_like(velocity))
 
 
 def _unit_vectors(rng: np.random.Generator, k: int, d: int) -> np.ndarray:
@@ -685,6 +696,11 @@ class Delayed:
 
     reference: Reference
     t0: float
+
+    @property
+    def vectorized(self) -> bool:
+        """Takes a ``(T,)`` array of times when the shifted reference does."""
+        return bool(getattr(self.reference, "vectorized", False))
 
     def __call__(self, t: float | np.ndarray) -> ReferenceSample:
         return self.reference(np.asarray(t, dtype=float) - self.t0)

@@ -80,8 +80,9 @@ def overhead(penv: HerdParallelEnv, steps: int, act) -> float:
     obs, _ = penv.reset(seed=1)
     par = extra = 0.0
     for _ in range(steps):
+        actions = act(obs)  # the policy is not the env's cost
         start = time.perf_counter()
-        obs, *_ = penv.step(act(obs))
+        obs, *_ = penv.step(actions)
         par += time.perf_counter() - start
         ctx = core.context
         start = time.perf_counter()
