@@ -119,6 +119,7 @@ def build_observations(
     herding: np.ndarray,
     alive: np.ndarray,
     heading: float = 0.0,
+    relative_velocities: np.ndarray | None = None,
 ) -> np.ndarray:
     """Every drone's observation at once (no loop over drones).
 
@@ -132,6 +133,7 @@ def build_observations(
         herding: ``(n,)`` bool role flags ς.
         alive: ``(n,)`` bool; rows of other drones are all zero.
         heading: sector origin θ in rad (as given to ``line_of_sight``).
+        relative_velocities: ``(e, 2)`` measured v_j − v_i of the ``los`` edges (None: from ``velocities``).
 
     Returns:
         ``(n, obs_dim)`` float32, a new array, clipped to ±:data:`OBS_LIMIT`.
@@ -147,9 +149,10 @@ def build_observations(
     sector = sector_index(los.azimuth, m, heading)
     # one flat scatter of each edge's relative position, relative velocity and presence into its sector
     flat = (los.i * layout.size)[:, None] + layout.sector_columns[sector]  # (e, 5)
-    v = velocities[:, :2]
-    obs.reshape(-1)[flat] = np.concatenate(
-        (los.offset[:, :2], np.take(v, los.j, axis=0) - np.take(v, los.i, axis=0), np.ones((los.i.size, 1))), axis=1)
+    if relative_velocities is None:
+        v = velocities[:, :2]
+        relative_velocities = np.take(v, los.j, axis=0) - np.take(v, los.i, axis=0)
+    obs.reshape(-1)[flat] = np.concatenate((los.offset[:, :2], relative_velocities, np.ones((los.i.size, 1))), axis=1)
     if not alive.all():
         obs[~alive] = 0.0
     np.minimum(obs, OBS_LIMIT, out=obs)

@@ -17,7 +17,6 @@ from typing import Protocol
 import numpy as np
 
 from herdsim.controllers.base import check_range
-from herdsim.controllers.converter import GRAVITY
 from herdsim.envs.pointmass import PointMassSwarm
 
 ACTION_TYPES = ("acceleration", "attitude", "rotor_thrust")
@@ -62,7 +61,8 @@ class Backend(Protocol):
         ...
 
     def freeze(self, mask: np.ndarray) -> None:
-        """Take the drones in the ``(n,)`` bool mask out of the flight for good (they stop moving)."""
+        """Take the drones in the ``(n,)`` bool mask out of the flight for good (point mass: they stop where
+        they are; MuJoCo: their motors are cut and they fall). Undone only by :meth:`reset`."""
         ...
 
     def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None
@@ -161,10 +161,12 @@ class MuJoCoBackend:
       front-right, front-left, rear-left, rear-right).
 
     A drone crashes when its state is not finite, it is upside down, or it comes back below
-    ``CRASH_HEIGHT`` above the floor after having flown. Terminated drones hold where they are: the
-    acceleration action hovers them in place (with zero horizontal command), the others give them level
-    hover thrust. When MuJoCo diverges, :meth:`apply` returns the reason and the state is that before the
-    step (:class:`herdsim.envs.quadrotor.SimulationUnstable`).
+    ``CRASH_HEIGHT`` above the floor after having flown. Terminated drones (:meth:`freeze`: crashed,
+    collided, out of the arena or failed) have their motors cut (:meth:`QuadrotorSwarm.disable
+    <herdsim.envs.quadrotor.QuadrotorSwarm.disable>`, as the failures of the flight mission): their thrust
+    decays with the motor lag and they fall, whatever the action says. When MuJoCo diverges, :meth:`apply`
+    returns the reason and the state is that before the step
+    (:class:`herdsim.envs.quadrotor.SimulationUnstable`).
 
     Args:
         n: number of drones.
@@ -202,7 +204,6 @@ class MuJoCoBackend:
         self.ground = self.swarm.rest_height
         self._frozen = np.zeros(self.n, dtype=bool)
         self._airborne = np.zeros(self.n, dtype=bool)
-        self._hold = np.zeros(self.n)
         self._renderer = None
         for name, value, kind in (("wind", wind, WindConfig), ("vehicles", vehicles, VehicleRandomization)):
             if value is not None and not isinstance(value, kind):
@@ -226,7 +227,6 @@ class MuJoCoBackend:
             self.swarm.external_force = self.wind.force(self.swarm.velocities())
         self._frozen = np.zeros(self.n, dtype=bool)
         self._airborne = np.full(self.n, airborne)
-        self._hold = self.swarm.positions()[:, 2]
 
     def positions(self) -> np.ndarray:
         return self.swarm.positions()
@@ -252,15 +252,15 @@ class MuJoCoBackend:
         from herdsim.envs.quadrotor import SimulationUnstable
 
         swarm, frozen = self.swarm, self._frozen
-        try:
+        try:  # frozen drones: motors cut (their commands count for nothing), zero commands for a calm stack
             if action_type == "acceleration":
                 acc = np.where(frozen[:, None], 0.0, action)
-                swarm.step_acceleration(acc, np.where(frozen, self._hold, z_ref))
+                swarm.step_acceleration(acc, np.where(frozen, swarm.positions()[:, 2], z_ref))
             elif action_type == "attitude":
                 attitude = np.where(frozen[:, None], 0.0, action[:, :3])
-                swarm.step_attitude(attitude, np.where(frozen, swarm.mass * GRAVITY, action[:, 3]))
+                swarm.step_attitude(attitude, np.where(frozen, 0.0, action[:, 3]))
             elif action_type == "rotor_thrust":
-                swarm.step_rotor_thrusts(np.where(frozen[:, None], swarm.hover_rotor_thrust, action))
+                swarm.step_rotor_thrusts(np.where(frozen[:, None], 0.0, action))
             else:
                 raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
         except SimulationUnstable as err:
@@ -279,7 +279,10 @@ class MuJoCoBackend:
         return ~finite | upside_down | grounded
 
     def freeze(self, mask: np.ndarray) -> None:
-        self._hold = np.where(mask & ~self._frozen, self.swarm.positions()[:, 2], self._hold)
+        """Cut the motors of the drones in ``mask`` (they fall, as a failed drone of the flight mission)."""
+        new = mask & ~self._frozen
+        if new.any():
+            self.swarm.disable(new)
         self._frozen |= mask
 
     def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None

@@ -1,11 +1,15 @@
 """The benchmark harness: any policy, the same scenarios, seeds and metrics, one table.
 
-A grid is policies × tasks × scenarios × swarm sizes × seeds × backends; each cell runs one episode of
-the env core (:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy with the batched policy call
-shape (scripted and learned alike) and yields one flat row: the swarm metrics at the episode's end, the
-settle time, the tracking error, the collisions, the return and the wall time.
+A grid is policies × tasks × scenarios × swarm sizes × seeds × backends, times the robustness sweeps
+(:data:`SWEEPS`: the radio's packet loss and delay, the sensing noise, the fraction of drones failing);
+each cell runs one episode of the env core (:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy
+with the batched policy call shape (scripted and learned alike) and yields one flat row: the swarm
+metrics at the episode's end, the settle time, the tracking error, the collisions, the return and the
+wall time.
 
     grid = Grid(policies=("shepherding", "ppo"), sizes=(20,), seeds=tuple(range(20)))
+    robust = Grid(policies=("shepherding",), losses=(0.0, 0.3), delays=(0.0, 0.1), noises=(0.0, 0.2),
+                  failure_fractions=(0.0, 0.1))                                  # degradation curves
     report = run_grid(grid, "results/bench")              # resumable; processes on all cores
     board = leaderboard(report.rows, grid)                # means with 95 % t-intervals over seeds
     print(leaderboard_markdown(board))
@@ -13,7 +17,8 @@ settle time, the tracking error, the collisions, the return and the wall time.
 Rows are appended to ``results.csv`` (flushed per row) as cells finish, and ``results.json`` (the
 options and every row) is rewritten atomically after each; rerunning the same grid into the same folder
 skips the cells already there, so a killed run loses at most the cells in flight. Results made under
-other episode options are refused rather than mixed.
+other episode options are refused rather than mixed; a ``results.csv`` from before a sweep axis existed
+is upgraded in place (its cells had the axis at 0, and keep their keys).
 
 Policies by name (:func:`make_policy`): the scripted ``shepherding``, ``olfati``, ``earlier_law``,
 ``random`` (uniform in the action box), ``idle`` (zero acceleration: the do-nothing floor), the shipped
@@ -24,12 +29,13 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import itertools
 import math
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -40,7 +46,9 @@ from scipy import stats
 from herdsim.controllers.base import check_choice, check_range
 from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView
+from herdsim.controllers.sensing import SensingParams
 from herdsim.envs import metrics
+from herdsim.envs.faults import RandomFailures
 from herdsim.envs.io import ensure_writable_dir, write_json
 from herdsim.envs.scenarios import SCENARIOS
 from herdsim.envs.swarm_env import BACKENDS, SwarmCore, SwarmEnvConfig
@@ -54,12 +62,38 @@ LEARNED_PREFIX = "learned:"
 DEFAULT_SCENARIO = "default"
 """How a cell without a scenario (the task's default layout) is written in keys and tables."""
 
-KEY_FIELDS = ("policy", "task", "scenario", "n", "seed", "backend", "loss")
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """One robustness axis of a grid: the values in a :class:`Grid` field, one per :class:`Cell`."""
+
+    name: str
+    """The cell field, result column and key tag (``|name=value`` in keys where the value is not 0)."""
+    grid: str
+    """The :class:`Grid` field of the swept values (also the TOML name; the CLI flag with dashes)."""
+    label: str
+    """What the value is, with its unit (the x axis of the degradation plots)."""
+    high: float | None
+    """Values lie in [0, high) (None: [0, inf))."""
+
+
+SWEEPS = (
+    Sweep("loss", "losses", "packet loss of the negotiation radio", 1.0),
+    Sweep("delay", "delays", "delay of the negotiation radio [s]", None),
+    Sweep("noise", "noises", "sensing noise σ [m, m/s]", None),
+    Sweep("failure", "failure_fractions", "fraction of drones failing", 1.0),
+)
+"""The robustness axes of a grid (see :meth:`Cell.config` for what each value sets), 0 meaning ideal."""
+
+SWEEP_NAMES = tuple(s.name for s in SWEEPS)
+
+KEY_FIELDS = ("policy", "task", "scenario", "n", "seed", "backend", *SWEEP_NAMES)
 """The fields that identify a cell."""
 
 RESULT_FIELDS = (
     "return", "m1", "m2", "m3", "components", "void", "min_distance", "min_distance_episode", "collisions",
-    "lost", "alive", "success", "fragmented", "settle_time", "tracking_error", "tracking_error_mean",
+    "lost", "failed", "alive", "success", "fragmented", "settle_time", "tracking_error", "tracking_error_mean",
     "negotiation_pos_error", "steps", "sim_seconds", "wall_s",
 )
 """Per-cell results, in column order (see :func:`run_cell` for their meaning)."""
@@ -67,7 +101,10 @@ RESULT_FIELDS = (
 ROW_FIELDS = ("key", *KEY_FIELDS, *RESULT_FIELDS)
 """Columns of ``results.csv``."""
 
-FORMAT = "herdsim-bench/1"
+LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "noise": 0.0, "failure": 0.0, "failed": 0}
+"""Columns added after the first format, with the value every older row had (used to upgrade old files)."""
+
+FORMAT = "herdsim-bench/2"
 
 
 # ------------------------------------------------------------------------------------------------
@@ -86,11 +123,16 @@ class EpisodeOptions:
     """Interval of the metric samples behind the settle time and the tracking error, s."""
     settle_tolerance: float = 0.05
     """Settle time: first time after which M2 stays within this fraction of its final value."""
+    failure_time: float | None = None
+    """When the failing drones of a ``failure_fractions`` sweep fail, s after the start (None: half-way
+    through the episode)."""
 
     def __post_init__(self) -> None:
         owner = "EpisodeOptions"
         if self.episode_seconds is not None:
             check_range(owner, "episode_seconds", self.episode_seconds, 0.0, low_open=True)
+        if self.failure_time is not None:
+            check_range(owner, "failure_time", self.failure_time, 0.0)
         check_range(owner, "control_rate_hz", self.control_rate_hz, 0.0, 1000.0, low_open=True)
         check_range(owner, "sample_seconds", self.sample_seconds, 0.0, low_open=True)
         check_range(owner, "settle_tolerance", self.settle_tolerance, 0.0, 1.0, low_open=True)
@@ -108,26 +150,44 @@ class Cell:
     backend: str
     loss: float = 0.0
     """Packet-loss probability of the drones' negotiation radio (0: ideal)."""
+    delay: float = 0.0
+    """Transmission delay of the negotiation radio, s (0: instantaneous)."""
+    noise: float = 0.0
+    """Sensing noise σ on every measurement: neighbour offsets and own positions (m), relative and own
+    velocities (m/s), swarm units (0: exact sensing). Observation-based policies see all of it; state-based
+    ones (olfati, earlier_law) the drones' measured own states (``SwarmCore.view(measured=True)``)."""
+    failure: float = 0.0
+    """Fraction of the drones that fail (motors out) at ``EpisodeOptions.failure_time`` (0: none)."""
 
     @property
     def key(self) -> str:
-        """Stable identity, e.g. ``shepherding|aggregate|default|n=20|seed=3|pointmass`` (``|loss=0.2`` added
-        for a lossy radio)."""
+        """Stable identity, e.g. ``shepherding|aggregate|default|n=20|seed=3|pointmass``, with ``|loss=0.2``,
+        ``|delay=0.1``, ``|noise=0.05``, ``|failure=0.1`` added for each robustness value that is not 0."""
         scenario = self.scenario or DEFAULT_SCENARIO
-        lossy = f"|loss={self.loss:g}" if self.loss else ""
-        return f"{self.policy}|{self.task}|{scenario}|n={self.n}|seed={self.seed}|{self.backend}{lossy}"
+        tags = "".join(f"|{name}={getattr(self, name):g}" for name in SWEEP_NAMES if getattr(self, name))
+        return f"{self.policy}|{self.task}|{scenario}|n={self.n}|seed={self.seed}|{self.backend}{tags}"
 
     def config(self, options: EpisodeOptions, **overrides: Any) -> SwarmEnvConfig:
-        """The environment configuration of this cell."""
-        comms = CommsParams(loss=self.loss) if self.loss else None
-        return SwarmEnvConfig(backend=self.backend, n_drones=self.n, task=self.task, scenario=self.scenario,
-                              episode_seconds=options.episode_seconds,
-                              control_rate_hz=options.control_rate_hz, comms=comms, **overrides)
+        """The environment configuration of this cell: a ``CommsParams(loss, delay)`` radio, sensing noise
+        ``SensingParams`` with σ = ``noise`` on all four measurements, and ``RandomFailures(failure)`` at
+        ``options.failure_time`` (half-way through the episode by default); ideal values set nothing."""
+        comms = CommsParams(loss=self.loss, delay=self.delay) if self.loss or self.delay else None
+        sigma = self.noise
+        sensing = SensingParams(position_noise=sigma, velocity_noise=sigma, self_position_noise=sigma,
+                                self_velocity_noise=sigma) if sigma else None
+        config = SwarmEnvConfig(backend=self.backend, n_drones=self.n, task=self.task, scenario=self.scenario,
+                                episode_seconds=options.episode_seconds, control_rate_hz=options.control_rate_hz,
+                                comms=comms, sensing=sensing, **overrides)
+        if not self.failure:
+            return config
+        at = options.failure_time if options.failure_time is not None else 0.5 * config.episode_length
+        return replace(config, failures=RandomFailures(self.failure, at))
 
 
 @dataclass(frozen=True)
 class Grid:
-    """Policies × tasks × scenarios × sizes × seeds × backends, plus the shared episode options."""
+    """Policies × tasks × scenarios × sizes × seeds × backends × the robustness sweeps, plus the shared
+    episode options."""
 
     policies: tuple[str, ...] = ("shepherding", "olfati", "earlier_law", "ppo")
     """Policy names (see :func:`make_policy`)."""
@@ -143,12 +203,18 @@ class Grid:
     """Physics backends."""
     losses: tuple[float, ...] = (0.0,)
     """Packet-loss probabilities of the negotiation radio to sweep (robustness: degradation curves)."""
+    delays: tuple[float, ...] = (0.0,)
+    """Delays of the negotiation radio to sweep, s."""
+    noises: tuple[float, ...] = (0.0,)
+    """Sensing noise levels σ to sweep (see :attr:`Cell.noise`)."""
+    failure_fractions: tuple[float, ...] = (0.0,)
+    """Fractions of the drones failing to sweep, each in [0, 1) and leaving at least 2 of every size."""
     options: EpisodeOptions = field(default_factory=EpisodeOptions)
     """Settings shared by every cell."""
 
     def __post_init__(self) -> None:
         owner = "Grid"
-        for name in ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", "losses"):
+        for name in ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", *(s.grid for s in SWEEPS)):
             value = tuple(dict.fromkeys(getattr(self, name)))  # de-duplicated, order kept
             if not value:
                 raise ValueError(f"{owner}.{name} is empty: give at least one value")
@@ -167,16 +233,23 @@ class Grid:
                 if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                     raise ValueError(f"{owner}.{name} holds {value!r}: every entry must be an integer "
                                      f">= {low}")
-        for loss in self.losses:
-            check_range(owner, "losses", loss, 0.0, 1.0, high_open=True)
+        for sweep in SWEEPS:
+            for value in getattr(self, sweep.grid):
+                check_range(owner, sweep.grid, value, 0.0, sweep.high, high_open=sweep.high is not None)
+        for fraction, n in itertools.product(self.failure_fractions, self.sizes):
+            if round(fraction * n) > n - 2:
+                raise ValueError(f"{owner}.failure_fractions holds {fraction!r}: {round(fraction * n)} of n = {n} "
+                                 "drones would fail, leaving fewer than 2")
         if not isinstance(self.options, EpisodeOptions):
             raise ValueError(f"{owner}.options must be an EpisodeOptions, got {type(self.options).__name__}")
 
     def cells(self) -> list[Cell]:
         """Every cell, seeds innermost (a partial run covers whole groups early)."""
-        return [Cell(policy, task, scenario, int(n), int(seed), backend, float(loss))
+        sweeps = [dict(zip(SWEEP_NAMES, map(float, values), strict=True))
+                  for values in itertools.product(*(getattr(self, s.grid) for s in SWEEPS))]
+        return [Cell(policy, task, scenario, int(n), int(seed), backend, **values)
                 for backend in self.backends for task in self.tasks for scenario in self.scenarios
-                for n in self.sizes for loss in self.losses for policy in self.policies for seed in self.seeds]
+                for n in self.sizes for values in sweeps for policy in self.policies for seed in self.seeds]
 
     def describe(self) -> dict[str, Any]:
         """Plain-dict view (for result files)."""
@@ -309,9 +382,10 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
     - ``m1``, ``m2``, ``m3``, ``components``, ``void``, ``min_distance``, ``negotiation_pos_error``: the
       :func:`herdsim.envs.metrics.snapshot` of the live drones at the end (horizontal, swarm units).
     - ``min_distance_episode``: the smallest horizontal distance between two live drones at any step.
-    - ``collisions``: drones lost to collisions; ``lost``: drones lost to any cause; ``alive``: left.
-    - ``success``: 1 when no drone was lost and the swarm ends as one connected component, else 0;
-      ``fragmented``: 1 when it ends in more than one component.
+    - ``collisions``: drones lost to collisions; ``failed``: drones lost to their scheduled failure;
+      ``lost``: drones lost to any cause (failures included); ``alive``: left.
+    - ``success``: 1 when no drone was lost other than by a failure and the live swarm ends as one
+      connected component, else 0; ``fragmented``: 1 when it ends in more than one component.
     - ``settle_time``: first time after which M2 stays within ``settle_tolerance`` of its final value.
     - ``tracking_error``: ‖centroid − p_ref‖ at the end (tasks with a reference); ``_mean``: its mean
       over the samples.
@@ -328,20 +402,21 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
     try:
         obs, _ = core.reset(np.random.default_rng(cell.seed))
         policy = make_policy(cell.policy, core, cell.seed)
-        policy.reset(core.view())
+        policy.reset(core.view(measured=True))  # with sensing noise, state-based laws see measured states
         sample_every = max(1, round(options.sample_seconds * options.control_rate_hz))
         frame_every = max(1, round(options.control_rate_hz / video_fps))
         samples = [_sample(core)]
-        total, collisions, lost = 0.0, 0, 0
+        total, collisions, failed, lost = 0.0, 0, 0, 0
         closest = _closest(core.view().positions, core.alive)
         with _video_writer(video, options.control_rate_hz / frame_every) as writer:
             if writer is not None:
                 writer.append(core.render())
             while True:
-                step = core.step(policy(obs, core.view()))
+                step = core.step(policy(obs, core.view(measured=True)))
                 obs = step.obs
                 total += float(step.reward[step.acted].sum()) / core.n
                 collisions += int(step.causes["collision"].sum())
+                failed += int(step.causes["failure"].sum())
                 lost += int(step.terminated.sum())
                 ctx = core.context
                 if step.terminated.any():  # the step's graph has lost the terminated drones' edges
@@ -365,7 +440,7 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
                 ("m1", "m2", "m3", "components", "void", "min_distance", "negotiation_pos_error")})
     row.update(
         {"return": total, "min_distance_episode": closest, "collisions": collisions, "lost": lost,
-         "alive": int(core.alive.sum()), "success": int(lost == 0 and components == 1.0),
+         "failed": failed, "alive": int(core.alive.sum()), "success": int(lost == failed and components == 1.0),
          "fragmented": int(components > 1.0), "steps": core.steps, "sim_seconds": core.time,
          "settle_time": metrics.settle_time(times, m2, options.settle_tolerance) if np.isfinite(m2).all()
          else math.nan,
@@ -443,13 +518,16 @@ class ResultStore:
         import json
 
         stored = json.loads(self.json_path.read_text()).get("options") if self.json_path.exists() else None
+        if isinstance(stored, dict):  # options added since were at their defaults
+            stored = {**asdict(EpisodeOptions()), **stored}
         wanted = asdict(self.grid.options)
         if stored != wanted:
             raise ValueError(f"the results in {str(self.folder)!r} were made with episode options {stored}, "
                              f"not {wanted}: choose another --out, or pass --force to discard them")
 
     def _read_rows(self) -> list[dict[str, Any]]:
-        """Rows already stored; a partly written last line (a killed run) is cut off and rerun."""
+        """Rows already stored; a partly written last line (a killed run) is cut off and rerun. A file
+        lacking only columns of :data:`LEGACY_DEFAULTS` (an older format) is rewritten with them."""
         if not self.csv_path.exists():
             return []
         data = self.csv_path.read_bytes()
@@ -458,11 +536,27 @@ class ResultStore:
                 fh.truncate(data.rfind(b"\n") + 1)
         with open(self.csv_path, newline="") as fh:
             reader = csv.DictReader(fh)
-            if reader.fieldnames is not None and tuple(reader.fieldnames) != ROW_FIELDS:
-                raise ValueError(f"{str(self.csv_path)!r} has columns {reader.fieldnames}, not "
+            columns = tuple(reader.fieldnames or ROW_FIELDS)
+            missing = set(ROW_FIELDS) - set(columns)
+            if not set(columns) <= set(ROW_FIELDS) or not missing <= set(LEGACY_DEFAULTS):
+                raise ValueError(f"{str(self.csv_path)!r} has columns {list(columns)}, not "
                                  f"{list(ROW_FIELDS)}: choose another --out, or pass --force to discard it")
-            rows = [parse_row(raw) for raw in reader]
-        return list({row["key"]: row for row in rows}.values())
+            rows = [parse_row({**{k: str(LEGACY_DEFAULTS[k]) for k in missing}, **raw}) for raw in reader]
+        rows = list({row["key"]: row for row in rows}.values())
+        if columns != ROW_FIELDS:
+            self._rewrite(rows)
+        return rows
+
+    def _rewrite(self, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Replace ``results.csv`` by ``rows`` in the current columns (atomically)."""
+        tmp = self.csv_path.with_name(self.csv_path.name + ".tmp")
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=ROW_FIELDS)
+            writer.writeheader()
+            writer.writerows({name: row[name] for name in ROW_FIELDS} for row in rows)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.csv_path)
 
     @property
     def done(self) -> set[str]:
@@ -493,7 +587,7 @@ class ResultStore:
 
 def parse_row(raw: Mapping[str, str]) -> dict[str, Any]:
     """A CSV row back to typed values (ints for identity fields and counts, floats otherwise)."""
-    ints = {"n", "seed", "collisions", "lost", "alive", "success", "fragmented", "steps"}
+    ints = {"n", "seed", "collisions", "lost", "failed", "alive", "success", "fragmented", "steps"}
     row: dict[str, Any] = {}
     for name in ROW_FIELDS:
         value = raw[name]
@@ -626,7 +720,7 @@ def _execute_ray(cells: Sequence[Cell], options: EpisodeOptions, address: str | 
 # ------------------------------------------------------------------------------------------------
 # the leaderboard
 
-GROUP_FIELDS = ("task", "backend", "scenario", "n", "loss", "policy")
+GROUP_FIELDS = ("task", "backend", "scenario", "n", *SWEEP_NAMES, "policy")
 """A leaderboard row aggregates the seeds of one of these combinations."""
 
 RATE_FIELDS = ("success", "fragmented")
@@ -658,7 +752,8 @@ def mean_interval(values: Iterable[float], level: float = 0.95) -> tuple[float, 
 
 
 def leaderboard(rows: Iterable[Mapping[str, Any]], grid: Grid | None = None) -> list[dict[str, Any]]:
-    """One entry per (task, backend, scenario, n, loss, policy): seed counts, rates and mean ± 95 % interval.
+    """One entry per (task, backend, scenario, n, loss, delay, noise, failure, policy): seed counts, rates and
+    mean ± 95 % interval.
 
     Args:
         rows: cell rows (from :func:`run_grid` or ``results.csv``).
@@ -685,7 +780,7 @@ def leaderboard(rows: Iterable[Mapping[str, Any]], grid: Grid | None = None) -> 
         entries.append(entry)
     if grid is not None:
         rank = {"task": grid.tasks, "backend": grid.backends, "n": grid.sizes, "policy": grid.policies,
-                "loss": grid.losses,
+                **{s.name: getattr(grid, s.grid) for s in SWEEPS},
                 "scenario": tuple(s or DEFAULT_SCENARIO for s in grid.scenarios)}
         entries.sort(key=lambda e: tuple(_index(rank[f], e[f]) for f in GROUP_FIELDS))
     return entries
@@ -700,12 +795,12 @@ def leaderboard_markdown(entries: Sequence[Mapping[str, Any]]) -> str:
     shown = [name for name in LEADERBOARD_COLUMNS
              if name in RATE_FIELDS or any(math.isfinite(e[name]) for e in entries)]
     identity = ["policy", "task", "backend", "scenario", "n"]
-    if any(e["loss"] for e in entries):
-        identity.append("loss")
+    swept = [name for name in SWEEP_NAMES if any(e[name] for e in entries)]  # columns of the swept axes
+    identity += swept
     head = [*identity, "seeds", *(LEADERBOARD_COLUMNS[c] for c in shown)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for e in entries:
-        cells = [f"{e[f]:g}" if f == "loss" else str(e[f]) for f in (*identity, "seeds")]
+        cells = [f"{e[f]:g}" if f in swept else str(e[f]) for f in (*identity, "seeds")]
         for name in shown:
             if name in RATE_FIELDS:
                 cells.append(f"{e[f'{name}_count']}/{e['seeds']}")

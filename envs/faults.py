@@ -2,9 +2,12 @@
 
 :class:`FailureSchedule` is pure data (events ``(time, robots)``), so any backend can replay it: the
 point-mass backend removes a failed robot (:func:`herdsim.envs.pointmass.simulate` with ``faults=``),
-a MuJoCo backend may cut its motors instead. :class:`FaultConfig` bundles a schedule (or a random
-fraction resolved per episode) with :class:`~herdsim.controllers.comms.CommsParams` and
-:class:`~herdsim.controllers.sensing.SensingParams` and a seed, and prints itself for result tables::
+a MuJoCo backend may cut its motors instead. :class:`RandomFailures` is the same drawn per episode (a
+fraction of the robots, chosen from the episode's generator); both resolve to a schedule through
+``schedule(n, rng)``, which is how the RL environments take them (``SwarmEnvConfig.failures``).
+:class:`FaultConfig` bundles a schedule (or a random fraction resolved per episode) with
+:class:`~herdsim.controllers.comms.CommsParams` and :class:`~herdsim.controllers.sensing.SensingParams`
+and a seed, and prints itself for result tables::
 
     faults = FaultConfig(failure_fraction=0.1, failure_time=20.0, comms=CommsParams(loss=0.2), seed=3)
     traj = simulate(make_scenario("case3", seed=0), make_controller("shepherding"), faults=faults)
@@ -87,6 +90,16 @@ class FailureSchedule:
             return "none"
         return "; ".join(f"{len(e.robots)} robots at {e.time:g} s" for e in self.events)
 
+    def count(self, n: int) -> int:
+        """How many of ``n`` robots fail (``ValueError`` for an index ≥ n)."""
+        self.failure_times(n)
+        return len(self.robots)
+
+    def schedule(self, n: int, rng: np.random.Generator | None = None) -> FailureSchedule:
+        """This schedule, checked against a swarm of ``n`` robots (the interface of :class:`RandomFailures`)."""
+        self.failure_times(n)
+        return self
+
 
 def random_failures(n: int, fraction: float, t_fail: float, rng: np.random.Generator) -> FailureSchedule:
     """``round(fraction · n)`` distinct robots, chosen uniformly at random, fail at ``t_fail`` s.
@@ -100,6 +113,38 @@ def random_failures(n: int, fraction: float, t_fail: float, rng: np.random.Gener
     check_range("random_failures", "fraction", fraction, 0.0, 1.0, high_open=True)
     count = round(fraction * n)
     return FailureSchedule.at(t_fail, np.sort(rng.choice(n, size=count, replace=False)))
+
+
+@dataclass(frozen=True)
+class RandomFailures:
+    """``round(fraction · n)`` robots, drawn per episode from its generator, fail at ``time`` s.
+
+    The random counterpart of an explicit :class:`FailureSchedule` (:func:`random_failures` draws it), e.g.
+    ``SwarmEnvConfig(failures=RandomFailures(0.1, time=10.0))``: a new set of robots at every reset.
+    """
+
+    fraction: float
+    """Fraction in [0, 1) of the robots that fail (0: none)."""
+    time: float = 0.0
+    """Time in s (≥ 0) after the episode start at which they fail."""
+
+    def __post_init__(self) -> None:
+        check_range("RandomFailures", "fraction", self.fraction, 0.0, 1.0, high_open=True)
+        check_range("RandomFailures", "time", self.time, 0.0)
+
+    def count(self, n: int) -> int:
+        """How many of ``n`` robots fail."""
+        return round(self.fraction * n)
+
+    def schedule(self, n: int, rng: np.random.Generator) -> FailureSchedule:
+        """A schedule for ``n`` robots, the failing ones drawn from ``rng`` (nothing drawn for fraction 0)."""
+        if self.fraction == 0.0:
+            return FailureSchedule()
+        return random_failures(n, self.fraction, self.time, rng)
+
+    def describe(self) -> str:
+        """One line for tables, e.g. ``'10 % at 20 s'``."""
+        return f"{100 * self.fraction:g} % at {self.time:g} s" if self.fraction > 0.0 else "none"
 
 
 @dataclass(frozen=True)
@@ -142,14 +187,16 @@ class FaultConfig:
         """A fresh generator from ``seed`` (one per run)."""
         return np.random.default_rng(self.seed)
 
+    @property
+    def failure_spec(self) -> FailureSchedule | RandomFailures:
+        """The failures as one object: the explicit schedule, or :class:`RandomFailures`."""
+        if self.failures is not None:
+            return self.failures
+        return RandomFailures(self.failure_fraction, self.failure_time)
+
     def schedule(self, n: int, rng: np.random.Generator) -> FailureSchedule:
         """The failure schedule for a swarm of ``n`` robots (draws the random fraction from ``rng``)."""
-        if self.failures is not None:
-            self.failures.failure_times(n)  # validates the indices
-            return self.failures
-        if self.failure_fraction == 0.0:
-            return FailureSchedule()
-        return random_failures(n, self.failure_fraction, self.failure_time, rng)
+        return self.failure_spec.schedule(n, rng)
 
     def equip(self, controller: object, rng: np.random.Generator) -> None:
         """Install the network and sensing models in ``controller`` (in place), through its hooks.
@@ -173,14 +220,8 @@ class FaultConfig:
         """Flat dict for result tables (ideal parts read as 0 / None / 'none')."""
         comms = self.comms or CommsParams()
         sensing = self.sensing or SensingParams()
-        if self.failures is not None:
-            failures = self.failures.describe()
-        elif self.failure_fraction > 0.0:
-            failures = f"{100 * self.failure_fraction:g} % at {self.failure_time:g} s"
-        else:
-            failures = "none"
         return {
-            "failures": failures,
+            "failures": self.failure_spec.describe(),
             "loss": comms.loss,
             "delay_s": comms.delay,
             "jitter_s": comms.jitter,

@@ -37,9 +37,11 @@ class HerdGymEnv(CoreBackedEnv, gymnasium.Env):
     **Reward**: the mean over the drones that acted of the per-drone reward; ``info["reward_terms"]``
     holds the same mean of each named term (they sum to the reward).
 
-    **Episode end**: ``terminated`` as soon as any drone terminates (crash, collision, leaving the arena;
-    ``info["termination_causes"]`` counts them), since a centralised controller answers for the whole
-    swarm; ``truncated`` at ``episode_seconds``. ``info["metrics"]`` on the last step.
+    **Episode end**: ``terminated`` as soon as any drone terminates by a crash, a collision or leaving the
+    arena (``info["termination_causes"]`` counts them), since a centralised controller answers for the
+    whole swarm; a scheduled failure (``failures``) is not its doing: the failed drone drops out (its
+    observation rows become zero) and the episode goes on. ``truncated`` at ``episode_seconds``.
+    ``info["metrics"]`` on the last step.
 
     **Arguments**: the fields of :class:`~herdsim.envs.swarm_env.SwarmEnvConfig`, or ``config=``.
 
@@ -75,7 +77,8 @@ class HerdGymEnv(CoreBackedEnv, gymnasium.Env):
             **result.info,
         }
         reward = float(result.reward[acted].sum() / count)
-        return result.obs, reward, bool(result.terminated.any()), bool(result.truncated), info
+        ended = (result.terminated & ~result.causes["failure"]).any()  # a hardware failure is not the policy's
+        return result.obs, reward, bool(ended), bool(result.truncated), info
 
 
 

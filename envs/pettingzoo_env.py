@@ -32,7 +32,7 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
     **Agents**: ``drone_0`` … ``drone_{n-1}``. A terminated drone gets its last observation, reward and
     ``terminations[agent] = True`` from the step that ends it, is then gone from ``agents`` and never
     returns; its drone leaves every neighbour graph and the negotiation, and is frozen (point mass: at
-    rest; MuJoCo: held where it is).
+    rest) or falls with its motors cut (MuJoCo).
 
     **Action** (float32 Box per drone; values outside the box are clipped; ``action_type``):
 
@@ -81,25 +81,24 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
     straight-then-circle reference known to 1/5 of the drones), ``mission`` (MuJoCo: take-off and climb
     in batches, then aggregate, then fly to a target at 2 m/s; point mass: aggregate, then fly).
 
-    **Episode end**: a drone terminates on a crash (non-finite state; MuJoCo: upside down, or back near
-    the floor after having flown), a collision (two drones within ``termination.collision_distance`` in
-    3-D) or on leaving the arena (``termination.arena_radius``, ``termination.ceiling``);
-    ``infos[agent]["termination_cause"]`` says which. All live drones are truncated after
-    ``episode_seconds`` (default: the task's, 30 / 60 / 60–90 s), with ``infos[agent]["truncation_reason"]
-    = "time_limit"``; if the MuJoCo simulation diverges, the step is undone and every live drone is truncated
-    with the reason there instead (last observation, zero reward). The swarm metrics
-    (:func:`herdsim.envs.metrics.snapshot` of the live drones, undefined ones left out, plus ``alive``)
-    are in ``infos[agent]["metrics"]`` on the last step (and every ``metrics_every`` steps if set).
+    **Episode end**: a drone terminates on a crash (non-finite state; MuJoCo: upside down, or back near the floor
+    after having flown), a collision (two drones within ``termination.collision_distance`` in 3-D), on leaving the
+    arena (``termination.arena_radius``, ``termination.ceiling``) or on a scheduled failure (``failures``; no
+    termination penalty); ``infos[agent]["termination_cause"]`` says which. All live drones are truncated after
+    ``episode_seconds`` (default: the task's, 30 / 60 / 60–90 s), with ``infos[agent]["truncation_reason"] =
+    "time_limit"``; if the MuJoCo simulation diverges, the step is undone and every live drone is truncated with the
+    reason there instead (last observation, zero reward). The swarm metrics (:func:`herdsim.envs.metrics.snapshot`
+    of the live drones, undefined ones left out, plus ``alive``) are in ``infos[agent]["metrics"]`` on the last step
+    (and every ``metrics_every`` steps if set).
 
-    **Arguments**: the fields of :class:`~herdsim.envs.swarm_env.SwarmEnvConfig` as keywords — backend,
-    n_drones, task, scenario, action_type, control_rate_hz, episode_seconds, seed, render_mode,
-    render_size, max_acceleration, altitude, sensing_range, n_sectors, scale, negotiation, rewards,
-    termination, metrics_every, flight, wind, vehicles, invalid_actions — or ``config=SwarmEnvConfig(...)``
-    (keywords override it). Invalid values raise ``ValueError`` naming the field. Bad actions (unknown
-    agents, wrong shape or dtype, NaN / inf) raise ``ValueError`` naming the agent and change nothing;
-    ``invalid_actions="clip"`` replaces NaN by 0 and ±inf by the bound instead, with one warning.
-    ``render()`` returns an RGB array with ``render_mode="rgb_array"`` (MuJoCo: the renderer of
-    ``herdsim fly``; point mass: a top-down image).
+    **Arguments**: the fields of :class:`~herdsim.envs.swarm_env.SwarmEnvConfig` as keywords — backend, n_drones,
+    task, scenario, action_type, control_rate_hz, episode_seconds, seed, render_mode, render_size, max_acceleration,
+    altitude, sensing_range, n_sectors, scale, negotiation, rewards, termination, metrics_every, flight, comms,
+    sensing, failures, wind, vehicles, invalid_actions — or ``config=SwarmEnvConfig(...)`` (keywords override it).
+    Invalid values raise ``ValueError`` naming the field. Bad actions (unknown agents, wrong shape or dtype, NaN /
+    inf) raise ``ValueError`` naming the agent and change nothing; ``invalid_actions="clip"`` replaces NaN by 0 and
+    ±inf by the bound instead, with one warning. ``render()`` returns an RGB array with ``render_mode="rgb_array"``
+    (MuJoCo: the renderer of ``herdsim fly``; point mass: a top-down image).
 
     **Version history**: v0 — first release.
     """

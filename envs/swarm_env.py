@@ -12,6 +12,14 @@ neighbours and roles, and assembles observations and rewards. The API classes on
     obs, info = core.reset(np.random.default_rng(0))
     step = core.step(actions)                    # StepResult with obs, reward, terms, terminated, ...
 
+Robustness (all optional, drawn from the episode's generator so that the same seed gives the same episode):
+``comms`` makes the negotiation radio lossy and late (:class:`~herdsim.controllers.comms.LossyNegotiator`);
+``sensing`` puts noise and a field of view on what each drone measures, hence on its observation
+(:class:`~herdsim.controllers.sensing.SensingModel`, the same model as the scripted controllers' hook);
+``failures`` cuts drones out at given times (:mod:`herdsim.envs.faults`): they terminate with cause
+``"failure"``, leave every graph and the negotiation (the others negotiate on among themselves) and, on
+MuJoCo, fall with their motors cut, as in the flight mission.
+
 Bad actions (wrong shape, non-real dtype, NaN or inf) raise ``ValueError`` before anything changes;
 with ``invalid_actions="clip"`` non-finite entries are replaced instead (NaN → 0, ±inf → the bound) with
 one warning per environment. If the MuJoCo simulation diverges, the step is undone and the episode is
@@ -31,15 +39,17 @@ from typing import Any
 
 import numpy as np
 
-from herdsim.controllers.base import check_choice, check_range
+from herdsim.controllers.base import SwarmState, check_choice, check_range
 from herdsim.controllers.comms import CommsParams, LossyNegotiator
 from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph
 from herdsim.controllers.negotiation import NegotiationParams, Negotiator, stable_substeps
 from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
 from herdsim.controllers.policies import SwarmView
+from herdsim.controllers.sensing import SensingModel, SensingParams
 from herdsim.envs import metrics
 from herdsim.envs.backends import ACTION_TYPES, Backend, PointMassBackend
 from herdsim.envs.disturbances import VehicleRandomization, WindConfig
+from herdsim.envs.faults import FailureSchedule, RandomFailures
 from herdsim.envs.scenarios import SCENARIOS
 from herdsim.envs.tasks import (
     REWARD_TERMS,
@@ -113,6 +123,17 @@ class SwarmEnvConfig:
     """MuJoCo backend only: a ``herdsim.envs.quadrotor.FlightConfig`` (None: its defaults)."""
     comms: CommsParams | None = None
     """The drones' negotiation radio: packet loss, delay, bandwidth (None: ideal, as in the paper)."""
+    sensing: SensingParams | None = None
+    """The drones' onboard sensing (None: exact and all round, as in the paper): Gaussian noise on each
+    measured neighbour offset and relative velocity and on each drone's own horizontal position and
+    velocity (σ in swarm units), and a field of view centred on the heading +x. It shapes the observation
+    (sector neighbours, the herding flag, own velocity, the centre offsets); the radio and the rewards see
+    the true state; state-based scripted policies may read the measured own states (``view(measured=True)``)."""
+    failures: FailureSchedule | RandomFailures | None = None
+    """Drone failures, motors out (None: none): a ``FailureSchedule`` (agent indices, seconds after the
+    start) or ``RandomFailures(fraction, time)`` (drones drawn at each reset). A drone terminates with cause
+    'failure' at the end of the first control step that ends at or after its failure time: it leaves
+    ``agents``, the graphs and the negotiation, and falls on MuJoCo; it gets no termination penalty."""
     wind: WindConfig | None = None
     """MuJoCo backend only: constant wind and gusts, redrawn from the episode's generator at each reset."""
     vehicles: VehicleRandomization | None = None
@@ -162,14 +183,31 @@ class SwarmEnvConfig:
             if not isinstance(getattr(self, name), kind):
                 got = type(getattr(self, name)).__name__
                 raise ValueError(f"{owner}.{name} must be a {kind.__name__}, got {got}")
-        for name, kind in (("comms", CommsParams), ("wind", WindConfig), ("vehicles", VehicleRandomization)):
+        for name, kind in (("comms", CommsParams), ("sensing", SensingParams), ("wind", WindConfig),
+                           ("vehicles", VehicleRandomization)):
             value = getattr(self, name)
             if value is not None and not isinstance(value, kind):
                 raise ValueError(f"{owner}.{name} must be a {kind.__name__} or None, got {type(value).__name__}")
+        self._check_failures(owner)
         for name in ("flight", "wind", "vehicles"):
             if getattr(self, name) is not None and self.backend != "mujoco":
                 raise ValueError(f"{owner}.{name} is only used with backend='mujoco'")
         check_choice(owner, "invalid_actions", self.invalid_actions, INVALID_ACTIONS)
+
+    def _check_failures(self, owner: str) -> None:
+        failures = self.failures
+        if failures is None:
+            return
+        if not isinstance(failures, (FailureSchedule, RandomFailures)):
+            raise ValueError(f"{owner}.failures must be a FailureSchedule, a RandomFailures or None, "
+                             f"got {type(failures).__name__}")
+        try:
+            count = failures.count(self.n_drones)
+        except ValueError as err:  # an index beyond the swarm
+            raise ValueError(f"{owner}.failures = {failures!r} is invalid: {err}") from None
+        if count > self.n_drones - 2:
+            raise ValueError(f"{owner}.failures = {failures!r} is invalid: {count} of n_drones = "
+                             f"{self.n_drones} fail, leaving fewer than 2")
 
     @classmethod
     def from_kwargs(cls, config: SwarmEnvConfig | None = None, **kwargs: Any) -> SwarmEnvConfig:
@@ -185,6 +223,13 @@ class SwarmEnvConfig:
     def control_dt(self) -> float:
         """Seconds per control step."""
         return 1.0 / self.control_rate_hz
+
+    @property
+    def episode_length(self) -> float:
+        """Episode length in s: ``episode_seconds``, or the task's default when it is None."""
+        if self.episode_seconds is not None:
+            return self.episode_seconds
+        return TASKS[self.task]().default_seconds(self.n_drones, self.backend, self.altitude)
 
     @property
     def negotiation_params(self) -> NegotiationParams:
@@ -244,8 +289,8 @@ class StepResult:
         reward: ``(n,)`` float64, the sum of ``terms``.
         terms: reward term name → ``(n,)`` float64.
         acted: ``(n,)`` bool, drones alive at the start of the step (those whose results count).
-        terminated: ``(n,)`` bool, drones that terminated in this step.
-        causes: termination cause → ``(n,)`` bool.
+        terminated: ``(n,)`` bool, drones that terminated in this step (for any cause, failures included).
+        causes: termination cause (:data:`TERMINATION_CAUSES`) → ``(n,)`` bool.
         truncated: True when the time limit is reached.
         info: episode-level info (``metrics`` at the end, or every ``metrics_every`` steps).
     """
@@ -272,8 +317,7 @@ class SwarmCore:
         self.n = config.n_drones
         self.dt = config.control_dt
         self.task = TASKS[config.task]()
-        seconds = config.episode_seconds or self.task.default_seconds(self.n, config.backend, config.altitude)
-        self.max_steps = max(1, round(seconds * config.control_rate_hz))
+        self.max_steps = max(1, round(config.episode_length * config.control_rate_hz))
         self.layout = ObservationLayout(config.n_sectors)
         self.backend = make_backend(config)
         low, high = self.backend.action_bounds(config.action_type)
@@ -282,13 +326,20 @@ class SwarmCore:
         self.action_low, self.action_high = low.astype(np.float32), high.astype(np.float32)
         self.obs_low, self.obs_high = self.layout.bounds()
         self.negotiator = Negotiator(config.negotiation_params)
+        self.sensing: SensingModel | None = None
+        """The episode's sensing model (None: exact sensing)."""
         self.episode: Episode | None = None
         self.time = 0.0
         self.steps = 0
         self.alive = np.zeros(self.n, dtype=bool)
+        self.fail_time = np.full(self.n, np.inf)
+        """``(n,)`` failure time of each drone in this episode, s (inf: never fails)."""
+        self.failed = np.zeros(self.n, dtype=bool)
+        """``(n,)`` bool, drones terminated by a failure so far."""
         self._velocities = np.zeros((self.n, 3))
         self._positions = np.zeros((self.n, 3))
         self._herding = np.zeros(self.n, dtype=bool)
+        self._measured: tuple[np.ndarray, np.ndarray] | None = None
         self._los: NeighbourGraph | None = None
         self.context: StepContext | None = None
         """The last step's arrays (positions, graphs, terminations), for diagnostics and benchmarks."""
@@ -334,6 +385,11 @@ class SwarmCore:
         self.backend.reset(self.episode.positions * c.scale, rng)
         self.time, self.steps = 0.0, 0
         self.alive = np.ones(self.n, dtype=bool)
+        self.failed = np.zeros(self.n, dtype=bool)
+        if c.failures is not None:  # a random set of failing drones is drawn from the episode's generator
+            self.fail_time = c.failures.schedule(self.n, rng).failure_times(self.n)
+        ideal = c.sensing is None or c.sensing.ideal  # exact sensing draws nothing: the same episode as None
+        self.sensing = None if ideal else SensingModel(c.sensing, rng)
         self._read_state()
         xy = self._positions[:, :2]
         reference = self.episode.reference
@@ -372,12 +428,15 @@ class SwarmCore:
         xy = self._positions[:, :2]
         acted = self.alive.copy()
         graph = live_graph(xy, acted, c.sensing_range)
-        causes = terminations(xy, self._positions[:, 2], self.backend.crashed(), acted, graph, c.termination)
-        terminated = causes["crash"] | causes["collision"] | causes["out_of_arena"]
+        failing = acted & (self.fail_time <= self.time + 1e-9) if c.failures is not None else None
+        causes = terminations(xy, self._positions[:, 2], self.backend.crashed(), acted, graph, c.termination,
+                              failing)
+        terminated = np.logical_or.reduce([causes[cause] for cause in TERMINATION_CAUSES])
         if terminated.any():
             self.alive &= ~terminated
-            self.backend.freeze(terminated)
-            graph = without(graph, self.alive)
+            self.failed |= causes["failure"]
+            self.backend.freeze(terminated)  # point mass: at rest; MuJoCo: motors cut, the drone falls
+            graph = without(graph, self.alive)  # the others negotiate on among themselves
         altitude_error = self._altitude_error()
         obs = self._observe(graph, altitude_error)
         target = self.task.target(self.time, self.episode, xy, self.alive)
@@ -385,7 +444,8 @@ class SwarmCore:
             positions=xy, velocities=self._velocities[:, :2],
             acceleration=(self._velocities[:, :2] - velocity_before) / self.dt,
             altitude_error=altitude_error, graph=graph, los=self._los, acted=acted, alive=self.alive,
-            terminated=terminated, target=target, max_acceleration=c.max_acceleration,
+            terminated=terminated & ~causes["failure"],  # a failure is not the policy's doing: no penalty
+            target=target, max_acceleration=c.max_acceleration,
         )
         self.context = ctx
         terms = reward_terms(ctx, c.rewards, c.sensing_range)
@@ -447,10 +507,27 @@ class SwarmCore:
     def _observe(self, graph: NeighbourGraph, altitude_error: np.ndarray) -> np.ndarray:
         """Negotiate over ``graph`` from t to t + dt, find roles, build observations."""
         centre = self.negotiator.step(graph, self.time, self.dt)
-        self._los, herding = line_of_sight(graph, self.config.n_sectors)
+        self._los, herding = line_of_sight(graph, self.config.n_sectors)  # the true one scores the step
+        if self.sensing is not None:
+            return self._sensed_observations(graph, centre, altitude_error)
         self._herding = herding & self.alive
         return build_observations(self.layout, self._velocities, altitude_error, centre,
                                   self._positions[:, :2], self._los, self._herding, self.alive)
+
+    def _sensed_observations(self, graph: NeighbourGraph, centre: Any, altitude_error: np.ndarray) -> np.ndarray:
+        """Observations from measurements (``SensingModel``): the sensed graph gives the line-of-sight
+        sectors and roles, noisy own position and velocity the centre offsets, and the sector velocities
+        are measured relative velocities. The same quantities as ``ShepherdingController`` with sensing."""
+        m, alive, true_v = self.config.n_sectors, self.alive, self._velocities[:, :2]
+        seen = self.sensing.perceive(SwarmState(self._positions[:, :2], true_v, self.time), graph, 0.0)
+        los, herding = line_of_sight(seen.graph, m)
+        self._herding = herding & alive
+        self._measured = (seen.positions, seen.velocities)
+        velocities = self._velocities.copy()
+        velocities[:, :2] = seen.velocities
+        relative = self.sensing.relative_velocities(los, true_v)  # v_j − v_i plus the measurement noise
+        return build_observations(self.layout, velocities, altitude_error, centre, seen.positions, los,
+                                  self._herding, alive, relative_velocities=relative)
 
     def _episode_info(self, force: bool) -> dict[str, Any]:
         every = self.config.metrics_every
@@ -471,6 +548,8 @@ class SwarmCore:
             v_ref=v_ref,
         )
         snap["alive"] = float(live.sum())
+        if self.config.failures is not None:
+            snap["failed"] = float(self.failed.sum())
         return {k: v for k, v in snap.items() if math.isfinite(v)}
 
     # ------------------------------------------------------------------------------------------------
@@ -497,10 +576,20 @@ class SwarmCore:
         low[-1], high[-1] = 0.0, 1.0
         return low, high
 
-    def view(self) -> SwarmView:
-        """The full state, for scripted policies that need more than the local observation."""
+    def view(self, measured: bool = False) -> SwarmView:
+        """The full state, for scripted policies that need more than the local observation.
+
+        Args:
+            measured: with ``sensing``, give each drone's own measured position and velocity (those of
+                the current observation) instead of the true ones: what a state-based law sees when the
+                drones share their own estimates. Per-neighbour noise and the field of view reach only
+                the observation.
+        """
+        positions, velocities = self._positions[:, :2], self._velocities[:, :2]
+        if measured and self._measured is not None:
+            positions, velocities = self._measured
         return SwarmView(
-            positions=self._positions[:, :2].copy(), velocities=self._velocities[:, :2].copy(),
+            positions=positions.copy(), velocities=velocities.copy(),
             alive=self.alive.copy(), time=self.time, dt=self.dt, informed=self.episode.informed,
             reference=self.episode.reference,
         )

@@ -24,6 +24,7 @@ Reward terms (each a weight times a value in [-1, 0], so a step's reward lies in
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -38,8 +39,9 @@ REWARD_TERMS = (
 )
 """Names of the reward terms, in the order they are reported."""
 
-TERMINATION_CAUSES = ("crash", "collision", "out_of_arena")
-"""Why a drone can terminate (reported in ``infos[agent]["termination_cause"]``)."""
+TERMINATION_CAUSES = ("crash", "collision", "out_of_arena", "failure")
+"""Why a drone can terminate (reported in ``infos[agent]["termination_cause"]``); ``"failure"``: its failure
+time (``SwarmEnvConfig.failures``) has come, the motors are out."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,11 @@ class RewardParams:
             check_range("RewardParams", name, getattr(self, name), 0.0)
         for name in ("safe_distance", "speed_scale", "altitude_tolerance"):
             check_range("RewardParams", name, getattr(self, name), 0.0, low_open=True)
+
+    @functools.cached_property
+    def weights(self) -> np.ndarray:
+        """``(len(REWARD_TERMS),)`` the term weights in :data:`REWARD_TERMS` order."""
+        return np.array([getattr(self, name) for name in REWARD_TERMS])
 
 
 @dataclass(frozen=True)
@@ -125,7 +132,8 @@ class StepContext:
         los: its line-of-sight subset.
         acted: ``(n,)`` bool, drones that were alive at the start of the step (the ones scored).
         alive: ``(n,)`` bool, drones alive after the step's terminations.
-        terminated: ``(n,)`` bool, drones that terminated in this step.
+        terminated: ``(n,)`` bool, drones that terminated in this step by their own doing (the termination
+            penalty; scheduled failures are left out).
         target: the target centre sample (position, velocity) at the step's end time.
         max_acceleration: a_max of the effort term, m/s².
     """
@@ -152,9 +160,7 @@ def nearest_distances(los: NeighbourGraph, r_s: float) -> np.ndarray:
     """``(n,)`` nearest-neighbour distances within r_s (the nearest neighbour is always a line-of-sight
     one); r_s for a drone without neighbours."""
     nearest = np.full(los.n, float(r_s))
-    if los.i.size:
-        starts = np.flatnonzero(np.r_[True, los.i[1:] != los.i[:-1]])  # edges are sorted by i
-        nearest[los.i[starts]] = np.minimum.reduceat(los.distance, starts)
+    np.minimum.at(nearest, los.i, los.distance)
     return nearest
 
 
@@ -166,16 +172,13 @@ def component_sizes(graph: NeighbourGraph) -> np.ndarray:
     carries its smallest node index. A few sweeps over the edges for compact swarms, no sparse matrix.
     """
     labels = np.arange(graph.n)
-    if graph.i.size:
-        starts = np.flatnonzero(np.r_[True, graph.i[1:] != graph.i[:-1]])  # edges are sorted by i
-        node = graph.i[starts]
-        while True:
-            new = labels.copy()
-            new[node] = np.minimum(labels[node], np.minimum.reduceat(labels[graph.j], starts))
-            new = new[new]
-            if np.array_equal(new, labels):
-                break
-            labels = new
+    while True:
+        new = labels.copy()
+        np.minimum.at(new, graph.i, labels[graph.j])
+        new = new[new]
+        if np.array_equal(new, labels):
+            break
+        labels = new
     return np.bincount(labels, minlength=graph.n)[labels]
 
 
@@ -195,7 +198,7 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> dict[str
     p_c, v_c = ctx.target
     radius = compact_radius(n_alive, 2.0 * params.safe_distance)
     nearest = nearest_distances(ctx.los, r_s)
-    mean_nearest = float(nearest[alive].mean()) if alive.any() else float(r_s)
+    mean_nearest = float(nearest @ alive) / n_alive if alive.any() else float(r_s)
     gap, slip, acc = ctx.positions - p_c, ctx.velocities - v_c, ctx.acceleration
     penalty = np.empty((len(REWARD_TERMS), ctx.alive.shape[0]))  # each row in [0, 1], order of REWARD_TERMS
     penalty[0] = np.sqrt(np.einsum("nd,nd->n", gap, gap)) / radius - 1.0
@@ -209,14 +212,13 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> dict[str
     penalty[6] = np.abs(ctx.altitude_error) / params.altitude_tolerance
     np.minimum(penalty, 1.0, out=penalty)
     penalty[7] = ctx.terminated
-    weights = np.array([getattr(params, name) for name in REWARD_TERMS])
-    terms = penalty * (-weights[:, None] * ctx.acted)
+    terms = penalty * (-params.weights[:, None] * ctx.acted)
     return dict(zip(REWARD_TERMS, terms, strict=True))
 
 
 def terminations(
     positions: np.ndarray, altitude: np.ndarray, crashed: np.ndarray, alive: np.ndarray,
-    graph: NeighbourGraph, params: TerminationParams,
+    graph: NeighbourGraph, params: TerminationParams, failed: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Which live drones terminate now, by cause.
 
@@ -225,11 +227,14 @@ def terminations(
         altitude: ``(n,)`` z, swarm units.
         crashed: ``(n,)`` bool crash flags from the backend (ground contact, flipped, non-finite state).
         alive: ``(n,)`` bool, drones alive before this step's terminations.
-        graph: metric graph over the live drones (its edges give the nearest pairs).
+        graph: metric graph over the live drones (its edges give the nearest pairs; drones terminated
+            earlier are not in it, so a crashed or failed drone never collides with the live swarm).
         params: thresholds.
+        failed: ``(n,)`` bool, drones whose failure time has come (None: none).
 
     Returns:
-        ``{"crash", "collision", "out_of_arena"}`` → ``(n,)`` bool (only live drones can be True).
+        :data:`TERMINATION_CAUSES` → ``(n,)`` bool (only live drones can be True). A failing drone has the
+        cause ``"failure"`` only (a drone it collides with still terminates by ``"collision"``).
     """
     close = graph.distance < params.collision_distance  # planar distance: a lower bound of the 3-D one
     i, j = graph.i[close], graph.j[close]
@@ -239,7 +244,9 @@ def terminations(
     collided[i[hit]] = True
     radial = np.einsum("nd,nd->n", positions, positions)
     outside = ~np.isfinite(radial) | (radial > params.arena_radius**2) | (altitude > params.ceiling)
-    return {"crash": crashed & alive, "collision": collided & alive, "out_of_arena": outside & alive}
+    failure = np.zeros(graph.n, dtype=bool) if failed is None else failed & alive
+    own = alive & ~failure
+    return {"crash": crashed & own, "collision": collided & own, "out_of_arena": outside & own, "failure": failure}
 
 
 @dataclass(frozen=True)

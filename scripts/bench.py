@@ -3,16 +3,22 @@
     herdsim bench --policies shepherding olfati earlier_law ppo --sizes 10 20 50 --seeds 0-19
     herdsim bench --config bench.toml              # the same options as a TOML file (flags override it)
     herdsim bench ... --ray --ray-address auto     # the same grid as Ray tasks on a cluster
+    herdsim bench --policies shepherding olfati --losses 0 0.3 --delays 0 0.1 --noises 0 0.2 \
+        --failure-fractions 0 0.1 0.2             # robustness: degradation curves per swept value
 
 Files in ``--out``: ``results.csv`` (one row per cell, flushed as each finishes) and ``results.json``
 (options and rows, rewritten atomically), ``leaderboard.md`` / ``leaderboard.json`` (means with 95 %
 t-intervals over seeds), ``size_<task>_<backend>_<scenario>.png`` (metrics against swarm size, one line
-per policy), ``fragmentation.png``, and ``videos/<cell>.mp4`` for the cells chosen with ``--video``.
+per policy), ``degradation_[<axis>_]<task>_<backend>_<scenario>_n<n>.png`` for every robustness axis the
+grid sweeps (success, components, negotiation error, collisions and tracking error against the packet
+loss — no axis in the name —, the delay, the noise or the failure fraction, one line per policy),
+``fragmentation.png``, and ``videos/<cell>.mp4`` for the cells chosen with ``--video``.
 Rerunning the same command resumes: finished cells are skipped.
 
 A TOML file holds the same names as the flags, with underscores (``policies``, ``tasks``, ``scenarios``,
-``sizes``, ``seeds`` as a list or ``"0-19"``, ``backends``, ``episode_seconds``, ``control_rate_hz``,
-``out``, ``workers``, ``ray``, ``ray_address``, ``video``), at the top level or in a ``[bench]`` table.
+``sizes``, ``seeds`` as a list or ``"0-19"``, ``backends``, ``losses``, ``delays``, ``noises``,
+``failure_fractions``, ``failure_time``, ``episode_seconds``, ``control_rate_hz``, ``out``, ``workers``,
+``ray``, ``ray_address``, ``video``), at the top level or in a ``[bench]`` table.
 """
 
 from __future__ import annotations
@@ -33,6 +39,8 @@ from herdsim.envs.bench import (
     DEFAULT_SCENARIO,
     LEARNED_PREFIX,
     RATE_FIELDS,
+    SWEEP_NAMES,
+    SWEEPS,
     Cell,
     Grid,
     leaderboard,
@@ -57,7 +65,7 @@ SIZE_METRICS = {"success": "intact & one group [fraction]", "m1": "M1 uniformity
 DEGRADATION_METRICS = {"success": "intact & one group [fraction]", "components": "components",
                        "negotiation_pos_error": "negotiation error [m]", "collisions": "collisions",
                        "tracking_error": "tracking error [m]"}
-"""Panels of the degradation plot (metrics against the radio's packet loss)."""
+"""Panels of the degradation plots (metrics against a swept robustness value, :data:`SWEEPS`)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -72,6 +80,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", nargs="+", default=None, help="seeds and ranges, e.g. 0-19 (default: 0-4)")
     parser.add_argument("--losses", nargs="+", type=float, default=None,
                         help="packet-loss probabilities of the negotiation radio to sweep (default: 0)")
+    parser.add_argument("--delays", nargs="+", type=float, default=None,
+                        help="delays of the negotiation radio to sweep, s (default: 0)")
+    parser.add_argument("--noises", nargs="+", type=float, default=None,
+                        help="sensing noise σ to sweep, on neighbour and own positions (m) and velocities "
+                             "(m/s) (default: 0)")
+    parser.add_argument("--failure-fractions", nargs="+", type=float, default=None,
+                        help="fractions of the drones failing (motors out) to sweep (default: 0)")
+    parser.add_argument("--failure-time", type=float, default=None,
+                        help="when the failing drones fail, s after the start (default: half-way through)")
     parser.add_argument("--backends", nargs="+", default=None,
                         help="pointmass and/or mujoco (default: pointmass)")
     parser.add_argument("--seconds", dest="episode_seconds", type=float, default=None,
@@ -106,7 +123,8 @@ def load_config(path: str | Path) -> dict[str, Any]:
 def resolve(args: argparse.Namespace) -> tuple[Grid, dict[str, Any]]:
     """The grid and the run settings from a TOML file (if given) overridden by the flags."""
     values: dict[str, Any] = load_config(args.config) if args.config else {}
-    grid_flags = ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", "losses", "episode_seconds")
+    grid_flags = ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", *(s.grid for s in SWEEPS),
+                  "episode_seconds", "failure_time")
     for name in (*grid_flags, *RUN_KEYS):
         if getattr(args, name, None) is not None:
             values[name] = getattr(args, name)
@@ -122,10 +140,14 @@ def command_line(grid: Grid, settings: Mapping[str, Any]) -> str:
              "--scenarios", *(s or DEFAULT_SCENARIO for s in grid.scenarios),
              "--sizes", *map(str, grid.sizes), "--seeds", *_seed_ranges(grid.seeds),
              "--backends", *grid.backends]
-    if grid.losses != (0.0,):
-        parts += ["--losses", *(f"{loss:g}" for loss in grid.losses)]
+    for sweep in SWEEPS:
+        values = getattr(grid, sweep.grid)
+        if values != (0.0,):
+            parts += [f"--{sweep.grid.replace('_', '-')}", *(f"{v:g}" for v in values)]
     if grid.options.episode_seconds is not None:
         parts += ["--seconds", f"{grid.options.episode_seconds:g}"]
+    if grid.options.failure_time is not None:
+        parts += ["--failure-time", f"{grid.options.failure_time:g}"]
     parts += ["--out", str(settings["out"])]
     return " ".join(shlex.quote(p) for p in parts)
 
@@ -143,17 +165,28 @@ def _seed_ranges(seeds: Sequence[int]) -> list[str]:
     return out
 
 
+FILTER_FIELDS = ("policy", "task", "scenario", "n", "seed", "backend", *SWEEP_NAMES)
+"""Fields of a ``--video`` filter."""
+
+
 def matches(cell: Cell, spec: str) -> bool:
-    """Whether ``cell`` matches a ``field=value,...`` filter (fields: policy task scenario n seed backend)."""
+    """Whether ``cell`` matches a ``field=value,...`` filter (fields: :data:`FILTER_FIELDS`)."""
     wanted = {}
     for part in filter(None, spec.split(",")):
         name, sep, value = part.partition("=")
-        if not sep or name not in ("policy", "task", "scenario", "n", "seed", "backend"):
+        ok = bool(sep) and name in FILTER_FIELDS
+        if ok and name in SWEEP_NAMES:
+            try:
+                value = f"{float(value):g}"
+            except ValueError:
+                ok = False
+        if not ok:
             raise ValueError(f"video filter {spec!r} is invalid: write field=value pairs joined by commas, "
-                             "fields policy, task, scenario, n, seed, backend (e.g. policy=ppo,n=20,seed=0)")
+                             f"fields {', '.join(FILTER_FIELDS)} (e.g. policy=ppo,n=20,seed=0)")
         wanted[name] = value
     actual = {"policy": cell.policy, "task": cell.task, "scenario": cell.scenario or DEFAULT_SCENARIO,
-              "n": str(cell.n), "seed": str(cell.seed), "backend": cell.backend}
+              "n": str(cell.n), "seed": str(cell.seed), "backend": cell.backend,
+              **{name: f"{getattr(cell, name):g}" for name in SWEEP_NAMES}}
     return all(actual[k] == v for k, v in wanted.items())
 
 
@@ -192,25 +225,41 @@ def run(args: argparse.Namespace) -> int:
 
 
 def draw(board: Sequence[Mapping[str, Any]], out: Path) -> list[str]:
-    """Metric-vs-size figures (per task, backend, scenario and radio loss), degradation curves against the
-    packet loss where the grid sweeps it, and the fragmentation rates."""
+    """Metric-vs-size figures (per task, backend, scenario and robustness values), degradation curves
+    against each robustness axis the grid sweeps (per task, backend, scenario, n and the other axes'
+    values), and the fragmentation rates."""
     from herdsim.scripts.figures import save
 
     written = []
-    for (task, backend, scenario, loss), entries in _split(board, ("task", "backend", "scenario", "loss")).items():
-        lossy = f", loss {loss:g}" if loss else ""
-        fig = sweep_figure(entries, "n", SIZE_METRICS, f"{task}, {backend}, scenario {scenario}{lossy}",
+    place = ("task", "backend", "scenario")
+    for key, entries in _split(board, (*place, *SWEEP_NAMES)).items():
+        (task, backend, scenario), values = key[:3], dict(zip(SWEEP_NAMES, key[3:], strict=True))
+        fig = sweep_figure(entries, "n", SIZE_METRICS, f"{task}, {backend}, scenario {scenario}{_title(values)}",
                            "swarm size n")
-        suffix = f"_loss{loss:g}" if loss else ""
-        written.append(save(fig, out / f"size_{task}_{backend}_{scenario}{suffix}.png"))
-    for (task, backend, scenario, n), entries in _split(board, ("task", "backend", "scenario", "n")).items():
-        if len({e["loss"] for e in entries}) > 1:
-            fig = sweep_figure(entries, "loss", DEGRADATION_METRICS,
-                               f"degradation: {task}, {backend}, scenario {scenario}, n = {n}",
-                               "packet loss of the negotiation radio")
-            written.append(save(fig, out / f"degradation_{task}_{backend}_{scenario}_n{n}.png"))
+        written.append(save(fig, out / f"size_{task}_{backend}_{scenario}{_suffix(values)}.png"))
+    for sweep in SWEEPS:
+        others = tuple(name for name in SWEEP_NAMES if name != sweep.name)
+        for key, entries in _split(board, (*place, "n", *others)).items():
+            if len({e[sweep.name] for e in entries}) < 2:
+                continue
+            (task, backend, scenario, n), values = key[:4], dict(zip(others, key[4:], strict=True))
+            fig = sweep_figure(entries, sweep.name, DEGRADATION_METRICS,
+                               f"degradation: {task}, {backend}, scenario {scenario}, n = {n}{_title(values)}",
+                               sweep.label)
+            axis = "" if sweep.name == "loss" else f"{sweep.name}_"  # the loss plots' names predate the others
+            written.append(save(fig, out / f"degradation_{axis}{task}_{backend}_{scenario}_n{n}{_suffix(values)}.png"))
     written.append(save(fragmentation_figure(board), out / "fragmentation.png"))
     return written
+
+
+def _title(values: Mapping[str, float]) -> str:
+    """``', loss 0.2, noise 0.1'`` for the robustness values that are not 0."""
+    return "".join(f", {name} {value:g}" for name, value in values.items() if value)
+
+
+def _suffix(values: Mapping[str, float]) -> str:
+    """``'_loss0.2_noise0.1'`` for the robustness values that are not 0 (file names)."""
+    return "".join(f"_{name}{value:g}" for name, value in values.items() if value)
 
 
 def _split(entries: Sequence[Mapping[str, Any]], fields: Sequence[str]) -> dict[tuple, list]:

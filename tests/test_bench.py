@@ -180,16 +180,17 @@ def test_ray_runs_the_same_cells():
 
 def test_packet_loss_sweep_degrades_the_negotiation_and_draws_curves(tmp_path):
     """Issue 6 through the harness: a lossy radio is one more grid axis with its own rows and curves."""
-    grid = Grid(policies=("shepherding",), sizes=(10,), seeds=(0, 1), losses=(0.0, 0.6),
+    # four seeds: on some starts (seeds 0, 1) the error is set by the consensus point's drift, not the radio
+    grid = Grid(policies=("shepherding",), sizes=(10,), seeds=(0, 1, 2, 3), losses=(0.0, 0.6),
                 options=EpisodeOptions(episode_seconds=6.0))
     report = run_grid(grid, tmp_path, workers=1, progress=False)
     keys = sorted(report.ran)
-    assert len(keys) == 4 and sum("|loss=0.6" in k for k in keys) == 2
+    assert len(keys) == 8 and sum("|loss=0.6" in k for k in keys) == 4
     board = leaderboard(report.rows, grid)
-    assert [(e["loss"], e["seeds"]) for e in board] == [(0.0, 2), (0.6, 2)]
+    assert [(e["loss"], e["seeds"]) for e in board] == [(0.0, 4), (0.6, 4)]
     ideal, lossy = board
-    assert lossy["negotiation_pos_error"] > ideal["negotiation_pos_error"]  # the radio's losses show
-    assert lossy["success_count"] == 2  # and the swarm still holds together
+    assert lossy["negotiation_pos_error"] > 1.2 * ideal["negotiation_pos_error"]  # the radio's losses show
+    assert lossy["success_count"] == 4  # and the swarm still holds together
     assert "| n | loss | seeds |" in leaderboard_markdown(board).splitlines()[0]
     written = bench_cli.draw(board, tmp_path)
     assert any("degradation_aggregate_pointmass_default_n10.png" in w for w in written)
