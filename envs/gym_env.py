@@ -72,7 +72,8 @@ class HerdGymEnv(CoreBackedEnv, gymnasium.Env):
         acted = result.acted
         count = max(int(acted.sum()), 1)
         info: dict[str, Any] = {
-            "reward_terms": {name: float(result.terms[name][acted].sum() / count) for name in REWARD_TERMS},
+            "reward_terms": dict(zip(REWARD_TERMS, (result.terms[:, acted].sum(axis=1) / count).tolist(),
+                                     strict=True)),
             "termination_causes": {c: int(result.causes[c].sum()) for c in TERMINATION_CAUSES},
             **result.info,
         }

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import functools
+import itertools
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -161,11 +162,12 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
         acting = self.agents
         idx = np.flatnonzero(result.acted)  # the drones of ``acting``, in the same (index) order
         every = idx.size == core.n
-        terms = np.stack(tuple(result.terms.values()), axis=1)  # (n, terms), in REWARD_TERMS order
+        terms = result.terms.T  # (n, terms), in REWARD_TERMS order
         obs_rows, reward, terminated = ((result.obs, result.reward, result.terminated) if every else
                                         (result.obs[idx], result.reward[idx], result.terminated[idx]))
-        infos = {a: {"reward_terms": dict(zip(REWARD_TERMS, row, strict=True))}
-                 for a, row in zip(acting, (terms if every else terms[idx]).tolist(), strict=True)}
+        # the hot path of the API: every agent's dicts built by map (lengths match by construction)
+        term_dicts = map(dict, map(zip, itertools.repeat(REWARD_TERMS), (terms if every else terms[idx]).tolist()))
+        infos = {a: {"reward_terms": t} for a, t in zip(acting, term_dicts, strict=False)}
         for k in np.flatnonzero(terminated):
             cause = next(c for c in TERMINATION_CAUSES if result.causes[c][idx[k]])
             infos[acting[k]]["termination_cause"] = cause
@@ -174,8 +176,8 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
                 info.update(result.info)
         done = terminated.tolist()
         self.agents = [] if result.truncated else [a for a, d in zip(acting, done, strict=True) if not d]
-        return (dict(zip(acting, obs_rows, strict=True)), dict(zip(acting, reward.tolist(), strict=True)),
-                dict(zip(acting, done, strict=True)), dict.fromkeys(acting, result.truncated), infos)
+        return (dict(zip(acting, obs_rows, strict=False)), dict(zip(acting, reward.tolist(), strict=False)),
+                dict(zip(acting, done, strict=False)), dict.fromkeys(acting, result.truncated), infos)
 
     def _stack_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
         """``(len(actions), act_dim)`` array of the per-agent actions; ``ValueError`` naming a bad one."""

@@ -287,7 +287,7 @@ class StepResult:
     Attributes:
         obs: ``(n, obs_dim)`` float32 (rows of drones that did not act are zero).
         reward: ``(n,)`` float64, the sum of ``terms``.
-        terms: reward term name → ``(n,)`` float64.
+        terms: ``(len(REWARD_TERMS), n)`` float64, the reward terms in :data:`REWARD_TERMS` order.
         acted: ``(n,)`` bool, drones alive at the start of the step (those whose results count).
         terminated: ``(n,)`` bool, drones that terminated in this step (for any cause, failures included).
         causes: termination cause (:data:`TERMINATION_CAUSES`) → ``(n,)`` bool.
@@ -297,7 +297,7 @@ class StepResult:
 
     obs: np.ndarray
     reward: np.ndarray
-    terms: dict[str, np.ndarray]
+    terms: np.ndarray
     acted: np.ndarray
     terminated: np.ndarray
     causes: dict[str, np.ndarray]
@@ -416,7 +416,10 @@ class SwarmCore:
         action[~self.alive] = 0.0
         if c.action_type == "acceleration":
             gate = self.task.horizontal_gate(self._positions[:, 2], c.altitude, self.ground)
-            action = np.where(gate[:, None], action, 0.0) * c.scale
+            if not gate.all():
+                action[~gate] = 0.0
+            if c.scale != 1.0:
+                action *= c.scale
         z_ref = self.task.altitude_reference(self.time, self.episode, c.altitude)
         velocity_before = self._velocities[:, :2]
         unstable = self.backend.apply(action, c.action_type, z_ref * c.scale)
@@ -449,7 +452,7 @@ class SwarmCore:
         )
         self.context = ctx
         terms = reward_terms(ctx, c.rewards, c.sensing_range)
-        reward = np.sum(list(terms.values()), axis=0)
+        reward = terms.sum(axis=0)
         truncated = self.steps >= self.max_steps
         ended = truncated or not self.alive.any()
         self._obs = obs
@@ -491,14 +494,17 @@ class SwarmCore:
         none = np.zeros(self.n, dtype=bool)
         info = self._episode_info(force=True)
         info["truncation_reason"] = reason
-        return StepResult(self._obs, zeros, {name: zeros.copy() for name in REWARD_TERMS}, self.alive.copy(), none,
+        return StepResult(self._obs, zeros, np.zeros((len(REWARD_TERMS), self.n)), self.alive.copy(), none,
                           {cause: none.copy() for cause in TERMINATION_CAUSES}, True, info)
 
     # ------------------------------------------------------------------------------------------------
 
     def _read_state(self) -> None:
-        self._positions = self.backend.positions() / self.config.scale
-        self._velocities = self.backend.velocities() / self.config.scale
+        scale = self.config.scale  # the backend returns new arrays: scaled in place
+        self._positions, self._velocities = self.backend.positions(), self.backend.velocities()
+        if scale != 1.0:
+            self._positions /= scale
+            self._velocities /= scale
 
     def _altitude_error(self) -> np.ndarray:
         z_ref = self.task.altitude_reference(self.time, self.episode, self.config.altitude)

@@ -6,7 +6,7 @@ the world is ``scale`` times larger), horizontal vectors are ``(n, 2)``.
 
     task = TASKS["aggregate"]()
     episode = task.episode(rng, n=10, scenario=None, r_s=8.4, altitude=20.0, ground=0.0)
-    terms = task.reward_terms(context, RewardParams())      # name -> (n,) weighted terms; sum = reward
+    terms = reward_terms(context, RewardParams(), r_s=8.4)  # (len(REWARD_TERMS), n) weighted terms; sum = reward
 
 Reward terms (each a weight times a value in [-1, 0], so a step's reward lies in [-Σ weights, 0]):
 
@@ -182,7 +182,7 @@ def component_sizes(graph: NeighbourGraph) -> np.ndarray:
     return np.bincount(labels, minlength=graph.n)[labels]
 
 
-def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> dict[str, np.ndarray]:
+def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarray:
     """The weighted reward terms of every drone (zero for drones that did not act this step).
 
     Args:
@@ -191,7 +191,8 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> dict[str
         r_s: sensing range, swarm units.
 
     Returns:
-        name → ``(n,)`` float64 rows of one array, in :data:`REWARD_TERMS` order; their sum is the reward.
+        ``(len(REWARD_TERMS), n)`` float64, one row per term in :data:`REWARD_TERMS` order; the column sums
+        are the rewards.
     """
     alive = ctx.alive
     n_alive = max(int(alive.sum()), 1)
@@ -199,21 +200,20 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> dict[str
     radius = compact_radius(n_alive, 2.0 * params.safe_distance)
     nearest = nearest_distances(ctx.los, r_s)
     mean_nearest = float(nearest @ alive) / n_alive if alive.any() else float(r_s)
-    gap, slip, acc = ctx.positions - p_c, ctx.velocities - v_c, ctx.acceleration
+    # squared norms of the cohesion gap, the velocity slip and the realised acceleration, in one pass
+    vectors = np.stack((ctx.positions - p_c, ctx.velocities - v_c, ctx.acceleration))  # (3, n, 2)
+    squared = np.einsum("knd,knd->kn", vectors, vectors)
     penalty = np.empty((len(REWARD_TERMS), ctx.alive.shape[0]))  # each row in [0, 1], order of REWARD_TERMS
-    penalty[0] = np.sqrt(np.einsum("nd,nd->n", gap, gap)) / radius - 1.0
-    np.maximum(penalty[0], 0.0, out=penalty[0])
+    penalty[0] = np.sqrt(squared[0]) / radius - 1.0
     penalty[1] = 1.0 - nearest / params.safe_distance
-    np.maximum(penalty[1], 0.0, out=penalty[1])
     penalty[2] = np.abs(nearest - mean_nearest) / mean_nearest
-    penalty[3] = np.sqrt(np.einsum("nd,nd->n", slip, slip)) / params.speed_scale
-    penalty[4] = np.einsum("nd,nd->n", acc, acc) / ctx.max_acceleration**2
+    penalty[3] = np.sqrt(squared[1]) / params.speed_scale
+    penalty[4] = squared[2] / ctx.max_acceleration**2
     penalty[5] = 1.0 - component_sizes(ctx.graph) / n_alive
     penalty[6] = np.abs(ctx.altitude_error) / params.altitude_tolerance
-    np.minimum(penalty, 1.0, out=penalty)
+    np.clip(penalty, 0.0, 1.0, out=penalty)
     penalty[7] = ctx.terminated
-    terms = penalty * (-params.weights[:, None] * ctx.acted)
-    return dict(zip(REWARD_TERMS, terms, strict=True))
+    return penalty * (-params.weights[:, None] * ctx.acted)
 
 
 def terminations(
@@ -276,7 +276,9 @@ class Task:
     def target(self, t: float, episode: Episode, positions: np.ndarray, alive: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
         """Target centre ``((2,) position, (2,) velocity)``: here the live drones' centroid, at rest."""
-        centre = positions[alive].mean(axis=0) if alive.any() else episode.centroid
+        if not alive.any():
+            return episode.centroid, np.zeros(2)
+        centre = positions.mean(axis=0) if alive.all() else positions[alive].mean(axis=0)
         return centre, np.zeros(2)
 
     def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:
