@@ -44,7 +44,10 @@ class NeighbourGraph:
 
     def subset(self, edges: np.ndarray) -> NeighbourGraph:
         """The graph restricted to ``edges`` (indices into this graph's edges, kept in ``i`` order)."""
-        edges = np.sort(edges)
+        return self._take(np.sort(edges))
+
+    def _take(self, edges: np.ndarray) -> NeighbourGraph:
+        """The graph restricted to ``edges``, already sorted ascending."""
         return NeighbourGraph(
             self.n, self.i[edges], self.j[edges], np.take(self.offset, edges, axis=0), self.distance[edges],
             self.azimuth[edges],
@@ -159,7 +162,7 @@ def line_of_sight(
     candidates = np.flatnonzero(graph.distance == nearest[key])
     if candidates.size > np.count_nonzero(np.isfinite(nearest)):
         candidates = candidates[np.unique(key[candidates], return_index=True)[1]]
-    los = graph.subset(candidates)
+    los = graph._take(candidates)  # flatnonzero and unique return sorted indices
     herding = np.bincount(los.i, minlength=graph.n) < n_sectors
     return los, herding
 

@@ -216,6 +216,14 @@ def reference_forcing(
     return mask * (params.c1 * p_t + a_t) + (mask * c2[:, None]) * v_t
 
 
+def _product_into(operator: csr_matrix | np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``out[:] = operator @ x`` (``out`` may be a view of ``x``: numpy buffers the overlap)."""
+    if isinstance(operator, np.ndarray):
+        np.matmul(operator, x, out=out)
+    else:
+        out[:] = operator @ x
+
+
 class Negotiator:
     """Runs the negotiation protocol for one swarm: each robot's onboard communication layer.
 
@@ -231,6 +239,7 @@ class Negotiator:
         self.centre: VirtualCentre | None = None
         self.informed: np.ndarray | None = None
         self.reference: Reference | None = None
+        self._operator: tuple[np.ndarray, np.ndarray, csr_matrix | np.ndarray, np.ndarray] | None = None
 
     def reset(
         self, positions: np.ndarray, *, informed: np.ndarray | None = None, reference: Reference | None = None
@@ -246,6 +255,7 @@ class Negotiator:
         self.centre = VirtualCentre.at_positions(positions)
         self.informed = informed if reference is not None else None
         self.reference = reference
+        self._operator = None
 
     def set_reference(self, reference: Reference | None, informed: np.ndarray | None = None) -> None:
         """Switch between free swarming and tracking mid-episode, keeping the current estimates."""
@@ -264,6 +274,7 @@ class Negotiator:
         self.centre = VirtualCentre(c.p_hat[keep], c.v_hat[keep], c.a_hat[keep])
         if self.informed is not None:
             self.informed = self.informed[keep]
+        self._operator = None
 
     def step(self, graph: NeighbourGraph, t: float, dt: float) -> VirtualCentre:
         """Advance the estimates from ``t`` to ``t + dt`` with the graph frozen; returns the new centre."""
@@ -271,24 +282,34 @@ class Negotiator:
             raise RuntimeError("Negotiator.step called before reset()")
         params = self.params
         tracking = self.reference is not None
-        operator = negotiation_operator(graph, params, self.informed, tracking)
+        operator, c2 = self._operator_for(graph, tracking)
         h = dt / params.substeps
         n = graph.n
         if tracking:  # eq. 8a's reference terms of every sub-step, sampled at once: (substeps, n, d)
             samples = sample_reference(self.reference, t + h * np.arange(params.substeps))
-            forcing = reference_forcing(velocity_gain(graph.degree, params), self.informed, params,
-                                        tuple(x[:, None, :] for x in samples))
+            forcing = reference_forcing(c2, self.informed, params, tuple(x[:, None, :] for x in samples))
         stacked = np.vstack([self.centre.p_hat, self.centre.v_hat, self.centre.a_hat])  # (3n, d)
         p_hat, v_hat, a_hat = stacked[:n], stacked[n:2 * n], stacked[2 * n:]
         for k in range(params.substeps):
-            a_new = operator @ stacked
+            _product_into(operator, stacked, a_hat)  # reads the previous â (eq. 8b) before writing the new
             if tracking:
-                a_new += forcing[k]
-            a_hat[:] = a_new
-            v_hat += h * a_new
+                a_hat += forcing[k]
+            v_hat += h * a_hat
             p_hat += h * v_hat
         self.centre = VirtualCentre(p_hat, v_hat, a_hat)
         return self.centre
+
+    def _operator_for(self, graph: NeighbourGraph, tracking: bool) -> tuple[csr_matrix | np.ndarray, np.ndarray]:
+        """The operator K and the gains c2 of ``graph``, reused while its edges stay the same (K depends on
+        the links only; in a settled swarm they rarely change from one control step to the next)."""
+        cached = self._operator
+        if (cached is not None and cached[2].shape[0] == graph.n and cached[0].size == graph.i.size
+                and np.array_equal(cached[0], graph.i) and np.array_equal(cached[1], graph.j)):
+            return cached[2], cached[3]
+        operator = negotiation_operator(graph, self.params, self.informed, tracking)
+        c2 = velocity_gain(graph.degree, self.params)
+        self._operator = (graph.i, graph.j, operator, c2)
+        return operator, c2
 
     def initialise(self, graph: NeighbourGraph, t: float, dt: float) -> float:
         """Initialisation phase (SPEC §2.3 rule 4): negotiate with robots held still.

@@ -152,3 +152,24 @@ def test_operator_equals_the_equations(rng, tracking):
         np.testing.assert_allclose(got, expect, atol=1e-10)
     np.testing.assert_array_equal(negotiation_operator(g, params, informed, tracking, dense=True),
                                   negotiation_operator(g, params, informed, tracking, dense=False).toarray())
+
+
+def test_operator_is_reused_only_while_the_links_stay_the_same(rng):
+    """The cached operator gives the same estimates as a fresh one, and a changed link set rebuilds it."""
+    p = jittered_lattice(rng, rings=2)
+    informed = rng.random(len(p)) < 0.3
+    cached, fresh = Negotiator(NegotiationParams(substeps=5)), Negotiator(NegotiationParams(substeps=5))
+    for neg in (cached, fresh):
+        neg.reset(p, informed=informed, reference=Circle())
+    for k in range(6):
+        q = p + 0.05 * k  # a rigid shift keeps the links; the fourth step drops a far robot's links
+        if k >= 3:
+            q = q.copy()
+            q[0] += 100.0
+        graph = metric_graph(q, 8.4)
+        got = cached.step(graph, 0.02 * k, 0.02)
+        fresh._operator = None
+        expect = fresh.step(metric_graph(q, 8.4), 0.02 * k, 0.02)
+        np.testing.assert_array_equal(got.p_hat, expect.p_hat)
+        np.testing.assert_array_equal(got.a_hat, expect.a_hat)
+    assert cached._operator[0] is not None and cached._operator[2].shape == (len(p), 3 * len(p))
