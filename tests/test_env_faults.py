@@ -142,6 +142,26 @@ def test_failed_drones_leave_for_good_with_cause_failure():
     assert failed_at == 25 and len(penv.agents) == 0 and step == 100
 
 
+def test_a_failure_does_not_end_the_centralised_gym_episode():
+    """The Gym env ends on a crash or collision (the controller's doing), not on a scheduled failure."""
+    import gymnasium as gym
+
+    from herdsim.envs.gym_env import register_envs
+
+    register_envs()
+    env = gym.make("herdsim/Aggregate-v0", n_drones=10, failures=FailureSchedule.at(0.1, [3]), episode_seconds=1.0)
+    env.reset(seed=0)
+    causes, ended = [], False
+    while not ended:
+        obs, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape, np.float32))
+        causes.append(info["termination_causes"]["failure"])
+        assert not terminated
+        ended = truncated
+    assert sum(causes) == 1  # drone 3 failed once, at 0.1 s, and the episode ran to its time limit
+    assert not obs.reshape(10, -1)[3].any()  # the failed drone's observation rows are zero
+    env.close()
+
+
 def test_random_failures_are_drawn_per_episode_from_its_generator():
     config = SwarmEnvConfig(n_drones=20, failures=RandomFailures(0.2, time=1.0))
     core = SwarmCore(config)
