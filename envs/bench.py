@@ -1,11 +1,11 @@
 """The benchmark harness: any policy, the same scenarios, seeds and metrics, one table.
 
 A grid is policies × tasks × scenarios × swarm sizes × seeds × backends, times the robustness sweeps
-(:data:`SWEEPS`: the radio's packet loss and delay, the sensing noise, the fraction of drones failing);
-each cell runs one episode of the env core (:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy
-with the batched policy call shape (scripted and learned alike) and yields one flat row: the swarm
-metrics at the episode's end, the settle time, the tracking error, the collisions, the return and the
-wall time.
+(:data:`SWEEPS`: the radio's packet loss and delay, the sensing noise, the fraction of drones failing,
+the wind gusts on MuJoCo); each cell runs one episode of the env core
+(:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy with the batched policy call shape (scripted
+and learned alike) and yields one flat row: the swarm metrics at the episode's end, the settle time, the
+tracking error, the collisions, the return and the wall time.
 
     grid = Grid(policies=("shepherding", "ppo"), sizes=(20,), seeds=tuple(range(20)))
     robust = Grid(policies=("shepherding",), losses=(0.0, 0.3), delays=(0.0, 0.1), noises=(0.0, 0.2),
@@ -48,6 +48,7 @@ from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView
 from herdsim.controllers.sensing import SensingParams
 from herdsim.envs import metrics
+from herdsim.envs.disturbances import WindConfig
 from herdsim.envs.faults import RandomFailures
 from herdsim.envs.io import ensure_writable_dir, write_json
 from herdsim.envs.scenarios import SCENARIOS
@@ -83,6 +84,7 @@ SWEEPS = (
     Sweep("delay", "delays", "delay of the negotiation radio [s]", None),
     Sweep("noise", "noises", "sensing noise σ [m, m/s]", None),
     Sweep("failure", "failure_fractions", "fraction of drones failing", 1.0),
+    Sweep("gust", "gusts", "wind gust σ [m/s] (MuJoCo)", None),
 )
 """The robustness axes of a grid (see :meth:`Cell.config` for what each value sets), 0 meaning ideal."""
 
@@ -101,7 +103,7 @@ RESULT_FIELDS = (
 ROW_FIELDS = ("key", *KEY_FIELDS, *RESULT_FIELDS)
 """Columns of ``results.csv``."""
 
-LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "noise": 0.0, "failure": 0.0, "failed": 0}
+LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "noise": 0.0, "failure": 0.0, "gust": 0.0, "failed": 0}
 """Columns added after the first format, with the value every older row had (used to upgrade old files)."""
 
 FORMAT = "herdsim-bench/2"
@@ -158,11 +160,14 @@ class Cell:
     ones (olfati, earlier_law) the drones' measured own states (``SwarmCore.view(measured=True)``)."""
     failure: float = 0.0
     """Fraction of the drones that fail (motors out) at ``EpisodeOptions.failure_time`` (0: none)."""
+    gust: float = 0.0
+    """MuJoCo only: σ of the Ornstein–Uhlenbeck wind gusts on each horizontal axis, m/s, independent per
+    drone with the default 2 s correlation time (0: calm air)."""
 
     @property
     def key(self) -> str:
         """Stable identity, e.g. ``shepherding|aggregate|default|n=20|seed=3|pointmass``, with ``|loss=0.2``,
-        ``|delay=0.1``, ``|noise=0.05``, ``|failure=0.1`` added for each robustness value that is not 0."""
+        ``|delay=0.1``, ``|noise=0.05``, ``|failure=0.1``, ``|gust=1`` added for each robustness value that is not 0."""
         scenario = self.scenario or DEFAULT_SCENARIO
         tags = "".join(f"|{name}={getattr(self, name):g}" for name in SWEEP_NAMES if getattr(self, name))
         return f"{self.policy}|{self.task}|{scenario}|n={self.n}|seed={self.seed}|{self.backend}{tags}"
@@ -170,7 +175,8 @@ class Cell:
     def config(self, options: EpisodeOptions, **overrides: Any) -> SwarmEnvConfig:
         """The environment configuration of this cell: a ``CommsParams(loss, delay)`` radio, sensing noise
         ``SensingParams`` with σ = ``noise`` on all four measurements, and ``RandomFailures(failure)`` at
-        ``options.failure_time`` (half-way through the episode by default); ideal values set nothing."""
+        ``options.failure_time`` (half-way through the episode by default), and a ``WindConfig`` with
+        horizontal gusts of σ = ``gust``; ideal values set nothing."""
         comms = CommsParams(loss=self.loss, delay=self.delay) if self.loss or self.delay else None
         sigma = self.noise
         sensing = SensingParams(position_noise=sigma, velocity_noise=sigma, self_position_noise=sigma,
@@ -178,6 +184,8 @@ class Cell:
         config = SwarmEnvConfig(backend=self.backend, n_drones=self.n, task=self.task, scenario=self.scenario,
                                 episode_seconds=options.episode_seconds, control_rate_hz=options.control_rate_hz,
                                 comms=comms, sensing=sensing, **overrides)
+        if self.gust:
+            config = replace(config, wind=WindConfig(gust_sigma=(self.gust, self.gust, 0.0)))
         if not self.failure:
             return config
         at = options.failure_time if options.failure_time is not None else 0.5 * config.episode_length
@@ -209,6 +217,8 @@ class Grid:
     """Sensing noise levels σ to sweep (see :attr:`Cell.noise`)."""
     failure_fractions: tuple[float, ...] = (0.0,)
     """Fractions of the drones failing to sweep, each in [0, 1) and leaving at least 2 of every size."""
+    gusts: tuple[float, ...] = (0.0,)
+    """Wind gust levels σ to sweep, m/s (see :attr:`Cell.gust`; MuJoCo backend only)."""
     options: EpisodeOptions = field(default_factory=EpisodeOptions)
     """Settings shared by every cell."""
 
@@ -240,6 +250,9 @@ class Grid:
             if round(fraction * n) > n - 2:
                 raise ValueError(f"{owner}.failure_fractions holds {fraction!r}: {round(fraction * n)} of n = {n} "
                                  "drones would fail, leaving fewer than 2")
+        if any(self.gusts) and "pointmass" in self.backends:
+            raise ValueError(f"{owner}.gusts = {self.gusts!r} needs backends = ('mujoco',): wind acts on the "
+                             "quadrotors' bodies, the point-mass backend has none")
         if not isinstance(self.options, EpisodeOptions):
             raise ValueError(f"{owner}.options must be an EpisodeOptions, got {type(self.options).__name__}")
 

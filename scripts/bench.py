@@ -87,6 +87,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(m/s) (default: 0)")
     parser.add_argument("--failure-fractions", nargs="+", type=float, default=None,
                         help="fractions of the drones failing (motors out) to sweep (default: 0)")
+    parser.add_argument("--gusts", nargs="+", type=float, default=None,
+                        help="wind gust σ to sweep, m/s per horizontal axis (MuJoCo backend; default: 0)")
     parser.add_argument("--failure-time", type=float, default=None,
                         help="when the failing drones fail, s after the start (default: half-way through)")
     parser.add_argument("--backends", nargs="+", default=None,

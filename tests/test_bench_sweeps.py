@@ -158,6 +158,8 @@ def test_flags_and_config_file_for_the_sweeps(tmp_path):
         ({"failure_fractions": [0.7], "sizes": [4]}, "Grid.failure_fractions"),  # 3 of 4 would fail
         ({"losses": [1.0]}, "Grid.losses"),
         ({"failure_time": -1.0}, "EpisodeOptions.failure_time"),
+        ({"gusts": [1.0]}, "Grid.gusts"),  # wind needs the MuJoCo backend
+        ({"gusts": [-1.0], "backends": ["mujoco"]}, "Grid.gusts"),
     ],
 )
 def test_invalid_sweep_values_name_the_field(values, field):
@@ -176,3 +178,18 @@ def test_every_sweep_is_a_key_field_of_the_rows():
     row = run_cell(Cell("idle", "aggregate", None, 4, 0, "pointmass", delay=0.02), EpisodeOptions(episode_seconds=0.1))
     assert tuple(row) == ROW_FIELDS and all(name in row for name in SWEEP_NAMES)
     assert row["delay"] == 0.02 and row["failed"] == 0 and np.isfinite(row["m2"])
+
+
+def test_wind_gusts_are_a_mujoco_sweep():
+    cell = Cell("idle", "aggregate", None, 4, 0, "mujoco", gust=1.5)
+    assert cell.key.endswith("|mujoco|gust=1.5")
+    wind = cell.config(OPTIONS).wind
+    assert wind.gust_sigma == (1.5, 1.5, 0.0) and wind.mean == (0.0, 0.0, 0.0)
+    assert Cell("idle", "aggregate", None, 4, 0, "mujoco").config(OPTIONS).wind is None
+    grid, settings = parse("--policies", "idle", "--backends", "mujoco", "--gusts", "0", "2", "--seeds", "0")
+    assert grid.gusts == (0.0, 2.0) and len(grid.cells()) == 2
+    assert "--gusts 0 2" in bench_cli.command_line(grid, settings)
+    short = EpisodeOptions(episode_seconds=1.0)
+    calm, gusty = (run_cell(Cell("idle", "mission", None, 4, 0, "mujoco", gust=g), short) for g in (0.0, 3.0))
+    assert gusty["gust"] == 3.0 and calm["gust"] == 0.0
+    assert gusty["m2"] != calm["m2"]  # the gusts move the hovering drones
