@@ -1,8 +1,8 @@
 """The benchmark harness: any policy, the same scenarios, seeds and metrics, one table.
 
 A grid is policies × tasks × scenarios × swarm sizes × seeds × backends, times the robustness sweeps
-(:data:`SWEEPS`: the radio's packet loss and delay, the sensing noise, the fraction of drones failing,
-the wind gusts on MuJoCo); each cell runs one episode of the env core
+(:data:`SWEEPS`: the radio's packet loss and delay, the sensing noise and blind sector, the fraction of drones
+failing, and on MuJoCo the wind gusts and the vehicles' spread); each cell runs one episode of the env core
 (:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy with the batched policy call shape (scripted
 and learned alike) and yields one flat row: the swarm metrics at the episode's end, the settle time, the
 tracking error, the collisions, the return and the wall time.
@@ -48,7 +48,7 @@ from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView
 from herdsim.controllers.sensing import SensingParams
 from herdsim.envs import metrics
-from herdsim.envs.disturbances import WindConfig
+from herdsim.envs.disturbances import VehicleRandomization, WindConfig
 from herdsim.envs.faults import RandomFailures
 from herdsim.envs.io import ensure_writable_dir, write_json
 from herdsim.envs.scenarios import SCENARIOS
@@ -77,6 +77,8 @@ class Sweep:
     """What the value is, with its unit (the x axis of the degradation plots)."""
     high: float | None
     """Values lie in [0, high) (None: [0, inf))."""
+    mujoco_only: bool = False
+    """The axis acts on the quadrotors' bodies (the point-mass backend has none)."""
 
 
 SWEEPS = (
@@ -84,7 +86,9 @@ SWEEPS = (
     Sweep("delay", "delays", "delay of the negotiation radio [s]", None),
     Sweep("noise", "noises", "sensing noise σ [m, m/s]", None),
     Sweep("failure", "failure_fractions", "fraction of drones failing", 1.0),
-    Sweep("gust", "gusts", "wind gust σ [m/s] (MuJoCo)", None),
+    Sweep("blind", "blind_angles", "blind sector behind the drone [deg]", 360.0),
+    Sweep("gust", "gusts", "wind gust σ [m/s] (MuJoCo)", None, mujoco_only=True),
+    Sweep("spread", "spreads", "vehicle spread ± of mass, inertia, thrust, motor τ (MuJoCo)", 1.0, mujoco_only=True),
 )
 """The robustness axes of a grid (see :meth:`Cell.config` for what each value sets), 0 meaning ideal."""
 
@@ -103,7 +107,8 @@ RESULT_FIELDS = (
 ROW_FIELDS = ("key", *KEY_FIELDS, *RESULT_FIELDS)
 """Columns of ``results.csv``."""
 
-LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "noise": 0.0, "failure": 0.0, "gust": 0.0, "failed": 0}
+LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "noise": 0.0, "failure": 0.0, "blind": 0.0, "gust": 0.0,
+                                   "spread": 0.0, "failed": 0}
 """Columns added after the first format, with the value every older row had (used to upgrade old files)."""
 
 FORMAT = "herdsim-bench/2"
@@ -160,14 +165,21 @@ class Cell:
     ones (olfati, earlier_law) the drones' measured own states (``SwarmCore.view(measured=True)``)."""
     failure: float = 0.0
     """Fraction of the drones that fail (motors out) at ``EpisodeOptions.failure_time`` (0: none)."""
+    blind: float = 0.0
+    """Width of the blind sector centred behind each drone's heading, degrees: the field of view is
+    360° − ``blind`` (0: all round)."""
     gust: float = 0.0
     """MuJoCo only: σ of the Ornstein–Uhlenbeck wind gusts on each horizontal axis, m/s, independent per
     drone with the default 2 s correlation time (0: calm air)."""
+    spread: float = 0.0
+    """MuJoCo only: domain randomisation, each drone's mass, inertia, rotor thrust constants and motor lag
+    scaled by factors uniform in [1 − spread, 1 + spread] (0: every drone nominal)."""
 
     @property
     def key(self) -> str:
         """Stable identity, e.g. ``shepherding|aggregate|default|n=20|seed=3|pointmass``, with ``|loss=0.2``,
-        ``|delay=0.1``, ``|noise=0.05``, ``|failure=0.1``, ``|gust=1`` added for each robustness value that is not 0."""
+        ``|delay=0.1``, ``|noise=0.05``, ``|failure=0.1``, ``|blind=90``, ``|gust=1``, ``|spread=0.1`` added for each
+        robustness value that is not 0."""
         scenario = self.scenario or DEFAULT_SCENARIO
         tags = "".join(f"|{name}={getattr(self, name):g}" for name in SWEEP_NAMES if getattr(self, name))
         return f"{self.policy}|{self.task}|{scenario}|n={self.n}|seed={self.seed}|{self.backend}{tags}"
@@ -175,17 +187,23 @@ class Cell:
     def config(self, options: EpisodeOptions, **overrides: Any) -> SwarmEnvConfig:
         """The environment configuration of this cell: a ``CommsParams(loss, delay)`` radio, sensing noise
         ``SensingParams`` with σ = ``noise`` on all four measurements, and ``RandomFailures(failure)`` at
-        ``options.failure_time`` (half-way through the episode by default), and a ``WindConfig`` with
-        horizontal gusts of σ = ``gust``; ideal values set nothing."""
+        ``options.failure_time`` (half-way through the episode by default), a field of view of
+        360° − ``blind``, a ``WindConfig`` with horizontal gusts of σ = ``gust`` and a ``VehicleRandomization``
+        of ± ``spread``; ideal values set nothing."""
         comms = CommsParams(loss=self.loss, delay=self.delay) if self.loss or self.delay else None
         sigma = self.noise
         sensing = SensingParams(position_noise=sigma, velocity_noise=sigma, self_position_noise=sigma,
-                                self_velocity_noise=sigma) if sigma else None
+                                self_velocity_noise=sigma, field_of_view=math.radians(360.0 - self.blind)
+                                ) if sigma or self.blind else None
         config = SwarmEnvConfig(backend=self.backend, n_drones=self.n, task=self.task, scenario=self.scenario,
                                 episode_seconds=options.episode_seconds, control_rate_hz=options.control_rate_hz,
                                 comms=comms, sensing=sensing, **overrides)
         if self.gust:
             config = replace(config, wind=WindConfig(gust_sigma=(self.gust, self.gust, 0.0)))
+        if self.spread:
+            scale = (1.0 - self.spread, 1.0 + self.spread)
+            config = replace(config, vehicles=VehicleRandomization(mass=scale, inertia=scale, thrust=scale,
+                                                                   motor_time_constant=scale))
         if not self.failure:
             return config
         at = options.failure_time if options.failure_time is not None else 0.5 * config.episode_length
@@ -217,8 +235,12 @@ class Grid:
     """Sensing noise levels σ to sweep (see :attr:`Cell.noise`)."""
     failure_fractions: tuple[float, ...] = (0.0,)
     """Fractions of the drones failing to sweep, each in [0, 1) and leaving at least 2 of every size."""
+    blind_angles: tuple[float, ...] = (0.0,)
+    """Blind-sector widths to sweep, degrees in [0, 360) (see :attr:`Cell.blind`)."""
     gusts: tuple[float, ...] = (0.0,)
     """Wind gust levels σ to sweep, m/s (see :attr:`Cell.gust`; MuJoCo backend only)."""
+    spreads: tuple[float, ...] = (0.0,)
+    """Vehicle spreads to sweep, in [0, 1) (see :attr:`Cell.spread`; MuJoCo backend only)."""
     options: EpisodeOptions = field(default_factory=EpisodeOptions)
     """Settings shared by every cell."""
 
@@ -250,9 +272,11 @@ class Grid:
             if round(fraction * n) > n - 2:
                 raise ValueError(f"{owner}.failure_fractions holds {fraction!r}: {round(fraction * n)} of n = {n} "
                                  "drones would fail, leaving fewer than 2")
-        if any(self.gusts) and "pointmass" in self.backends:
-            raise ValueError(f"{owner}.gusts = {self.gusts!r} needs backends = ('mujoco',): wind acts on the "
-                             "quadrotors' bodies, the point-mass backend has none")
+        for sweep in SWEEPS:
+            values = getattr(self, sweep.grid)
+            if sweep.mujoco_only and any(values) and "pointmass" in self.backends:
+                raise ValueError(f"{owner}.{sweep.grid} = {values!r} needs backends = ('mujoco',): it acts on the "
+                                 "quadrotors' bodies, the point-mass backend has none")
         if not isinstance(self.options, EpisodeOptions):
             raise ValueError(f"{owner}.options must be an EpisodeOptions, got {type(self.options).__name__}")
 

@@ -87,8 +87,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(m/s) (default: 0)")
     parser.add_argument("--failure-fractions", nargs="+", type=float, default=None,
                         help="fractions of the drones failing (motors out) to sweep (default: 0)")
+    parser.add_argument("--blind-angles", nargs="+", type=float, default=None,
+                        help="blind sectors behind the drones to sweep, degrees (default: 0, all-round view)")
     parser.add_argument("--gusts", nargs="+", type=float, default=None,
                         help="wind gust σ to sweep, m/s per horizontal axis (MuJoCo backend; default: 0)")
+    parser.add_argument("--spreads", nargs="+", type=float, default=None,
+                        help="vehicle spreads ± to sweep: mass, inertia, thrust, motor lag (MuJoCo; default: 0)")
     parser.add_argument("--failure-time", type=float, default=None,
                         help="when the failing drones fail, s after the start (default: half-way through)")
     parser.add_argument("--backends", nargs="+", default=None,

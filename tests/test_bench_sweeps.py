@@ -159,6 +159,9 @@ def test_flags_and_config_file_for_the_sweeps(tmp_path):
         ({"losses": [1.0]}, "Grid.losses"),
         ({"failure_time": -1.0}, "EpisodeOptions.failure_time"),
         ({"gusts": [1.0]}, "Grid.gusts"),  # wind needs the MuJoCo backend
+        ({"spreads": [0.1]}, "Grid.spreads"),  # so do the vehicles
+        ({"spreads": [1.0], "backends": ["mujoco"]}, "Grid.spreads"),
+        ({"blind_angles": [360.0]}, "Grid.blind_angles"),
         ({"gusts": [-1.0], "backends": ["mujoco"]}, "Grid.gusts"),
     ],
 )
@@ -193,3 +196,23 @@ def test_wind_gusts_are_a_mujoco_sweep():
     calm, gusty = (run_cell(Cell("idle", "mission", None, 4, 0, "mujoco", gust=g), short) for g in (0.0, 3.0))
     assert gusty["gust"] == 3.0 and calm["gust"] == 0.0
     assert gusty["m2"] != calm["m2"]  # the gusts move the hovering drones
+
+
+def test_blind_sector_and_vehicle_spread_sweeps():
+    import math
+
+    blind = Cell("shepherding", "aggregate", None, 10, 0, "pointmass", blind=90.0)
+    assert blind.key.endswith("|pointmass|blind=90")
+    sensing = blind.config(OPTIONS).sensing
+    assert sensing.field_of_view == pytest.approx(math.radians(270.0)) and sensing.position_noise == 0.0
+    short = EpisodeOptions(episode_seconds=2.0)
+    seeing, half_blind = (run_cell(Cell("shepherding", "aggregate", None, 10, 0, "pointmass", blind=b), short)
+                          for b in (0.0, 180.0))
+    assert half_blind["blind"] == 180.0 and half_blind["m2"] != seeing["m2"]  # half the neighbours unseen
+    spread = Cell("idle", "aggregate", None, 4, 0, "mujoco", spread=0.2).config(OPTIONS).vehicles
+    assert spread.mass == (0.8, 1.2) and spread.thrust == (0.8, 1.2) and spread.motor_time_constant == (0.8, 1.2)
+    grid, settings = parse("--policies", "idle", "--backends", "mujoco", "--spreads", "0", "0.2",
+                           "--blind-angles", "0", "60", "--seeds", "0")
+    assert grid.spreads == (0.0, 0.2) and grid.blind_angles == (0.0, 60.0) and len(grid.cells()) == 4
+    line = bench_cli.command_line(grid, settings)
+    assert "--spreads 0 0.2" in line and "--blind-angles 0 60" in line
