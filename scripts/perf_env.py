@@ -1,12 +1,14 @@
-"""``herdsim perf env``: agent-steps per second of the PettingZoo env, random and scripted, both backends.
+"""``herdsim perf env``: agent-steps per second of the environments, random and scripted, both backends.
 
-An agent-step is one drone's share of one ``ParallelEnv.step`` (n agent-steps per env step). Each row
-runs the aggregate task's 30 s episodes for about ``--seconds`` of wall time from a seeded reset: once
-with uniform random actions in the action box, once with the scripted shepherding policy (observations
-stacked, the batched policy, actions unstacked). Random drones disperse and some collide, so the mean
-number of live drones is shown. "env overhead" is the share of a step spent on what the API adds around
-the physics and the swarm's communication layer (metric graph, negotiation, line-of-sight roles):
-building observations, computing rewards and packing dicts.
+Two interfaces over the same core: the PettingZoo ``ParallelEnv`` (per-agent dicts in and out) and the
+Gymnasium env (the whole swarm as one ``(n, act_dim)`` action and one ``(n, obs_dim)`` observation, for
+centralised or vectorised learners). An agent-step is one live drone's share of one ``step`` call. Each row
+runs the aggregate task's 30 s episodes for about ``--seconds`` of wall time from a seeded reset: once with
+uniform random actions in the action box, once with the scripted shepherding policy (the batched policy on
+the stacked observations). Random drones collide and leave (PettingZoo) or end the episode (Gymnasium: any
+termination ends it), so the mean number of live drones is shown. "env overhead" is the share of a step
+spent on what the interface adds around the physics and the swarm's communication layer (metric graph,
+negotiation, line-of-sight roles): building observations, computing rewards and packing dicts.
 """
 
 from __future__ import annotations
@@ -14,59 +16,92 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from herdsim.controllers.observation_layout import build_observations
 from herdsim.controllers.policies import ShepherdingPolicy
+from herdsim.envs.gym_env import HerdGymEnv
 from herdsim.envs.pettingzoo_env import HerdParallelEnv
+from herdsim.envs.swarm_env import SwarmCore
 from herdsim.envs.tasks import reward_terms
 
+APIS = ("parallel", "gym")
+"""The interfaces measured: PettingZoo's ``ParallelEnv`` and the stacked Gymnasium env."""
 
-def _run(penv: HerdParallelEnv, seconds: float, act) -> tuple[float, float, float]:
-    """Agent-steps/s, mean seconds per env step and mean live drones of ``act(obs) -> actions``."""
-    obs, _ = penv.reset(seed=0)
+
+@dataclass
+class Interface:
+    """One environment behind a uniform timing loop.
+
+    Attributes:
+        env: the environment.
+        core: its :class:`SwarmCore`.
+        stack: observations as returned by the env → ``(n_live, obs_dim)`` array of the live drones.
+        unstack: ``(n_live, act_dim)`` actions → what the env's ``step`` takes.
+        ended: the step's return value → True when the episode is over.
+    """
+
+    env: Any
+    core: SwarmCore
+    stack: Callable[[Any], np.ndarray]
+    unstack: Callable[[np.ndarray], Any]
+    ended: Callable[[tuple], bool]
+
+    def live(self) -> int:
+        return int(self.core.alive.sum())
+
+
+def make_interface(api: str, **config: Any) -> Interface:
+    """The ``api`` ('parallel' or 'gym') env over ``config``, wrapped for :func:`rollout`."""
+    if api == "parallel":
+        env = HerdParallelEnv(**config)
+
+        def unstack(actions: np.ndarray) -> dict:
+            return dict(zip(env.agents, actions, strict=True))
+
+        return Interface(env, env.core, lambda obs: np.stack([obs[a] for a in env.agents]), unstack,
+                         lambda out: not env.agents)
+    env = HerdGymEnv(**config)
+    return Interface(env, env.core, lambda obs: obs, lambda actions: actions, lambda out: out[2] or out[3])
+
+
+def random_policy(core: SwarmCore, seed: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+    """Uniform actions in the box, one batch per step (the sampling is not the env's cost)."""
+    rng = np.random.default_rng(seed)
+    low, high = core.action_low, core.action_high
+    return lambda obs: rng.uniform(low, high, (len(obs), low.shape[0])).astype(np.float32)
+
+
+def scripted_policy(core: SwarmCore) -> Callable[[np.ndarray], np.ndarray]:
+    """The shepherding policy on the stacked observations (zero rows of lost drones give zero actions)."""
+    return ShepherdingPolicy()
+
+
+def rollout(face: Interface, seconds: float, policy: Callable[[np.ndarray], np.ndarray]) -> dict[str, float]:
+    """Agent-steps/s, seconds per step and mean live drones over about ``seconds`` of wall time."""
+    obs = face.env.reset(seed=0)[0]
     agent_steps, steps, start = 0, 0, time.perf_counter()
     while time.perf_counter() - start < seconds or steps < 5:
-        agent_steps += len(penv.agents)
-        obs, *_ = penv.step(act(obs))
-        steps += 1
-        if not penv.agents:
-            obs, _ = penv.reset()
+        agent_steps += face.live()
+        out = face.env.step(face.unstack(policy(face.stack(obs))))
+        obs, steps = out[0], steps + 1
+        if face.ended(out):
+            obs = face.env.reset()[0]
     elapsed = time.perf_counter() - start
-    return agent_steps / elapsed, elapsed / steps, agent_steps / steps
+    return {"rate": agent_steps / elapsed, "step_s": elapsed / steps, "live": agent_steps / steps}
 
 
-def _random_actions(penv: HerdParallelEnv, seed: int = 0):
-    """Uniform actions in the box, drawn in one batch per step (the sampling is not the env's cost)."""
-    rng = np.random.default_rng(seed)
-    low, high = penv.core.action_low, penv.core.action_high
+def overhead(face: Interface, steps: int, policy: Callable[[np.ndarray], np.ndarray]) -> float:
+    """Share of the env's ``step`` time under ``policy`` spent on observations, rewards and dict packing.
 
-    def act(obs: dict) -> dict:
-        actions = rng.uniform(low, high, (len(obs), low.shape[0])).astype(np.float32)
-        return dict(zip(obs, actions, strict=True))
-
-    return act
-
-
-def _scripted_actions(penv: HerdParallelEnv):
-    """The shepherding policy on the stacked observations."""
-    policy = ShepherdingPolicy()
-
-    def act(obs: dict) -> dict:
-        agents = list(obs)
-        return dict(zip(agents, policy(np.stack([obs[a] for a in agents])), strict=True))
-
-    return act
-
-
-def overhead(penv: HerdParallelEnv, steps: int, act) -> float:
-    """Share of ``ParallelEnv.step`` time under ``act`` spent on observations, rewards and dict packing.
-
-    One rollout: each step times the whole ``ParallelEnv.step`` and the core step inside it (the rest is
-    dict packing), then times building the observations and the rewards again on that step's inputs.
+    One rollout: each step times the whole ``step`` and the core step inside it (the rest is packing),
+    then times building the observations and the rewards again on that step's inputs.
     """
-    core = penv.core
+    core = face.core
     core_step = core.step
     spent = {"core": 0.0}
 
@@ -77,41 +112,38 @@ def overhead(penv: HerdParallelEnv, steps: int, act) -> float:
         return out
 
     core.step = timed_step
-    obs, _ = penv.reset(seed=1)
-    par = extra = 0.0
+    obs = face.env.reset(seed=1)[0]
+    total = extra = 0.0
     for _ in range(steps):
-        actions = act(obs)  # the policy is not the env's cost
+        actions = face.unstack(policy(face.stack(obs)))  # the policy is not the env's cost
         start = time.perf_counter()
-        obs, *_ = penv.step(actions)
-        par += time.perf_counter() - start
+        out = face.env.step(actions)
+        total += time.perf_counter() - start
         ctx = core.context
         start = time.perf_counter()
         build_observations(core.layout, core.backend.velocities() / core.config.scale, ctx.altitude_error,
                            core.negotiator.centre, ctx.positions, core.los, core.herding, core.alive)
         reward_terms(ctx, core.config.rewards, core.config.sensing_range)
         extra += time.perf_counter() - start
-        if not penv.agents:
-            obs, _ = penv.reset()
+        obs = face.env.reset()[0] if face.ended(out) else out[0]
     core.step = core_step
-    return (extra + par - spent["core"]) / par
+    return (extra + total - spent["core"]) / total
 
 
-def measure(backend: str, n: int, seconds: float, control_rate: float) -> dict:
+def measure(api: str, backend: str, n: int, seconds: float, control_rate: float) -> dict:
     """One table row: agent-steps/s with random and scripted actions, and the env overhead."""
-    def make() -> HerdParallelEnv:
-        return HerdParallelEnv(backend=backend, n_drones=n, task="aggregate", control_rate_hz=control_rate)
+    def make() -> Interface:
+        return make_interface(api, backend=backend, n_drones=n, task="aggregate", control_rate_hz=control_rate)
 
-    penv = make()
-    random_rate, random_step, live = _run(penv, seconds, _random_actions(penv))
-    penv = make()
-    scripted_rate, scripted_step, _ = _run(penv, seconds, _scripted_actions(penv))
-    random_env, scripted_env = make(), make()
-    return {"backend": backend, "n": n, "random": random_rate, "scripted": scripted_rate, "live": live,
-            "random_ms": random_step * 1e3, "scripted_ms": scripted_step * 1e3,
-            "overhead_random": overhead(random_env, max(20, int(0.5 * seconds / random_step)),
-                                        _random_actions(random_env, 1)),
-            "overhead_scripted": overhead(scripted_env, max(20, int(0.5 * seconds / scripted_step)),
-                                          _scripted_actions(scripted_env))}
+    row: dict[str, Any] = {"api": api, "backend": backend, "n": n}
+    for name, policy_of in (("random", random_policy), ("scripted", scripted_policy)):
+        face = make()
+        result = rollout(face, seconds, policy_of(face.core))
+        row[name], row[f"{name}_ms"], row[f"{name}_live"] = result["rate"], result["step_s"] * 1e3, result["live"]
+        face = make()
+        policy = random_policy(face.core, 1) if name == "random" else policy_of(face.core)
+        row[f"overhead_{name}"] = overhead(face, max(20, int(0.5 * seconds / result["step_s"])), policy)
+    return row
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -119,6 +151,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[10, 50, 200])
     parser.add_argument("--backends", nargs="+", default=["pointmass", "mujoco"],
                         choices=["pointmass", "mujoco"])
+    parser.add_argument("--apis", nargs="+", default=list(APIS), choices=APIS)
     parser.add_argument("--seconds", type=float, default=3.0, help="wall time per measurement")
     parser.add_argument("--control-rate", type=float, default=50.0, help="control steps per second (Hz)")
     args = parser.parse_args(argv)
@@ -126,13 +159,15 @@ def main(argv: list[str] | None = None) -> None:
                 if b == "pointmass" or importlib.util.find_spec("herdsim.envs.quadrotor") is not None]
     print(f"control rate {args.control_rate:g} Hz, task aggregate, one process "
           "(numpy threads as configured; set OMP_NUM_THREADS=1 for one core)\n")
-    print("| backend | n | agent-steps/s, random | (mean live drones) | agent-steps/s, scripted "
+    print("| interface | backend | n | agent-steps/s, random | (mean live drones) | agent-steps/s, scripted "
           "| ms/step random | ms/step scripted | env overhead, random | env overhead, scripted |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for backend in backends:
         for n in args.sizes:
-            r = measure(backend, n, args.seconds, args.control_rate)
-            print(f"| {r['backend']} | {r['n']} | {r['random']:,.0f} | {r['live']:.1f} "
-                  f"| {r['scripted']:,.0f} | {r['random_ms']:.2f} | {r['scripted_ms']:.2f} "
-                  f"| {100 * r['overhead_random']:.0f} % | {100 * r['overhead_scripted']:.0f} % |",
-                  flush=True)
+            for api in args.apis:
+                r = measure(api, backend, n, args.seconds, args.control_rate)
+                print(f"| {r['api']} | {r['backend']} | {r['n']} | {r['random']:,.0f} | {r['random_live']:.1f} "
+                      f"| {r['scripted']:,.0f} | {r['random_ms']:.2f} | {r['scripted_ms']:.2f} "
+                      f"| {100 * r['overhead_random']:.0f} % | {100 * r['overhead_scripted']:.0f} % |",
+                      flush=True)
+
