@@ -69,15 +69,13 @@ class HerdGymEnv(CoreBackedEnv, gymnasium.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         result = self.core.step(action)
-        acted = result.acted
-        count = max(int(acted.sum()), 1)
+        weights = result.acted / max(int(np.count_nonzero(result.acted)), 1)  # the mean over the drones that acted
         info: dict[str, Any] = {
-            "reward_terms": dict(zip(REWARD_TERMS, (result.terms[:, acted].sum(axis=1) / count).tolist(),
-                                     strict=True)),
-            "termination_causes": {c: int(result.causes[c].sum()) for c in TERMINATION_CAUSES},
+            "reward_terms": dict(zip(REWARD_TERMS, (result.terms @ weights).tolist(), strict=True)),
+            "termination_causes": {c: int(np.count_nonzero(result.causes[c])) for c in TERMINATION_CAUSES},
             **result.info,
         }
-        reward = float(result.reward[acted].sum() / count)
+        reward = float(result.reward @ weights)
         ended = (result.terminated & ~result.causes["failure"]).any()  # a hardware failure is not the policy's
         return result.obs, reward, bool(ended), bool(result.truncated), info
 
