@@ -51,6 +51,9 @@ class ShepherdingParams:
     """'one_plus_cos': ã → 0 at r_s (recommended, A3); 'as_printed': eq. 16's '1 − cos'."""
     max_acceleration: float | None = None
     """Optional saturation ‖u_i‖ ≤ this, in m/s² (None: none, as in the paper)."""
+    role_hold: float = 0.0
+    """Role hysteresis in s: a robot takes a new herding/herded role only once the line-of-sight test has
+    given it for this long (0: the paper's law, roles follow the test every step; SPEC §4.4, A21)."""
 
     def __post_init__(self) -> None:
         owner = "ShepherdingParams"
@@ -65,6 +68,28 @@ class ShepherdingParams:
         check_choice(owner, "alignment", self.alignment, ALIGNMENT_CHOICES)
         if self.max_acceleration is not None:
             check_range(owner, "max_acceleration", self.max_acceleration, 0.0, low_open=True)
+        check_range(owner, "role_hold", self.role_hold, 0.0)
+
+
+def hold_roles(
+    roles: np.ndarray, pending: np.ndarray, tested: np.ndarray, dt: float, hold: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Role hysteresis (SPEC A21): a robot switches to the role the test gives only after ``hold`` s of it.
+
+    Args:
+        roles: ``(n,)`` bool current roles ς (True: herding).
+        pending: ``(n,)`` seconds the test has disagreed with ``roles`` so far.
+        tested: ``(n,)`` bool roles from this step's line-of-sight test.
+        dt: step length, s.
+        hold: how long a new role must persist, s (0: follow the test at once).
+
+    Returns:
+        ``(roles, pending)`` after this step (new arrays).
+    """
+    differs = tested != roles
+    pending = np.where(differs, pending + dt, 0.0)
+    switch = differs & (pending >= hold - 1e-9)
+    return np.where(switch, tested, roles), np.where(switch, 0.0, pending)
 
 
 def gaussian_rho(z: np.ndarray, r_b: float, r_s: float) -> np.ndarray:
@@ -179,6 +204,7 @@ class ShepherdingController:
         self.negotiator = negotiator if negotiator is not None else Negotiator(negotiation)
         self.sensing = sensing
         self.herding: np.ndarray | None = None
+        self._pending: np.ndarray | None = None  # seconds each robot's tested role has differed (role_hold)
         self.graph: NeighbourGraph | None = None
 
     @property
@@ -191,11 +217,13 @@ class ShepherdingController:
         self.negotiator.reset(state.positions, informed=informed, reference=reference)
         self.graph = metric_graph(state.positions, self.params.r_s)
         _, self.herding = line_of_sight(self.graph, self.params.n_sectors, self.params.heading)
+        self._pending = np.zeros(self.herding.shape[0])
 
     def retain(self, keep: np.ndarray) -> None:
         """Remove failed robots: keep those where ``keep`` ((n,) bool) is True; they negotiate on."""
         self.negotiator.retain(keep)
         self.herding = None if self.herding is None else self.herding[keep]
+        self._pending = None if self._pending is None else self._pending[keep]
         self.graph = None
 
     def initialise(self, state: SwarmState, dt: float) -> float:
@@ -206,14 +234,24 @@ class ShepherdingController:
         self.graph = metric_graph(state.positions, self.params.r_s)
         centre = self.negotiator.step(self.graph, state.time, dt)
         if self.sensing is not None:
-            return self._sensed_acceleration(state, centre)
-        los, self.herding = line_of_sight(self.graph, self.params.n_sectors, self.params.heading)
+            return self._sensed_acceleration(state, centre, dt)
+        los, tested = line_of_sight(self.graph, self.params.n_sectors, self.params.heading)
+        self._update_roles(tested, dt)
         return shepherding_acceleration(state.positions, state.velocities, los, self.herding, centre, self.params)
 
-    def _sensed_acceleration(self, state: SwarmState, centre: VirtualCentre) -> np.ndarray:
+    def _update_roles(self, tested: np.ndarray, dt: float) -> None:
+        """The roles ς of this step: the line-of-sight test's, through the optional hysteresis."""
+        hold = self.params.role_hold
+        if hold <= 0.0 or self.herding is None or self.herding.shape != tested.shape:
+            self.herding, self._pending = tested, np.zeros(tested.shape[0])
+        else:
+            self.herding, self._pending = hold_roles(self.herding, self._pending, tested, dt, hold)
+
+    def _sensed_acceleration(self, state: SwarmState, centre: VirtualCentre, dt: float) -> np.ndarray:
         """eq. 12 on measurements: sensed graph and own state, measured relative velocities ``(n, d)``."""
         params = self.params
         seen = self.sensing.perceive(state, self.graph, params.heading)
-        los, self.herding = line_of_sight(seen.graph, params.n_sectors, params.heading)
+        los, tested = line_of_sight(seen.graph, params.n_sectors, params.heading)
+        self._update_roles(tested, dt)
         relative = self.sensing.relative_velocities(los, state.velocities)  # v_j − v_i per edge
         return combine(los, seen.positions, seen.velocities, self.herding, centre, relative, params)

@@ -84,6 +84,8 @@ class MissionConfig:
     """Attachment spacing of the random connected start positions, m (SPEC §8)."""
     max_acceleration: float = 4.0
     """Saturation of the swarm law's horizontal acceleration, m/s² (SPEC §4.4, ~g·tan 22°)."""
+    role_hold: float = 0.0
+    """Shepherding only: role hysteresis, s (``ShepherdingParams.role_hold``; 0: the paper's law)."""
     collision_distance: float = 0.7
     """Two drones closer than this (centre to centre, m) count as a collision: the frame's span."""
     seed: int = 0
@@ -115,6 +117,7 @@ class MissionConfig:
         check_range(owner, "informed_fraction", self.informed_fraction, 0.0, 1.0, low_open=True)
         check_range(owner, "start_spacing", self.start_spacing, 0.0, 8.4, low_open=True)
         check_range(owner, "max_acceleration", self.max_acceleration, 0.0, low_open=True)
+        check_range(owner, "role_hold", self.role_hold, 0.0)
         check_range(owner, "collision_distance", self.collision_distance, 0.0, low_open=True)
         check_range(owner, "record_every", self.record_every, 0.0, low_open=True)
         for name, kind in (("physics", FlightConfig), ("faults", FaultConfig), ("wind", WindConfig),
@@ -148,7 +151,8 @@ def flight_controller(config: MissionConfig) -> SwarmController:
     if config.controller == "shepherding":
         negotiation = NegotiationParams(init_time=30.0, init_tolerance=0.05)
         substeps = stable_substeps(config.n_drones, config.physics.control_dt, negotiation)
-        return ShepherdingController(ShepherdingParams(max_acceleration=config.max_acceleration),
+        return ShepherdingController(ShepherdingParams(max_acceleration=config.max_acceleration,
+                                                       role_hold=config.role_hold),
                                      replace(negotiation, substeps=substeps))
     controller = make_controller(config.controller)
     params = getattr(controller, "params", None)

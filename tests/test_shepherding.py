@@ -122,3 +122,34 @@ def test_controller_is_permutation_equivariant(n, seed):
         ua, ub = a(SwarmState(p, v), 0.01), b(SwarmState(p[perm], v[perm]), 0.01)
         np.testing.assert_allclose(ub, ua[perm], atol=1e-9)
         assert np.all(np.isfinite(ua))
+
+
+def test_role_hold_switches_only_after_the_role_persists():
+    """SPEC A21 option: a flip-flopping test leaves the role alone; a lasting one switches after the hold."""
+    from herdsim.controllers.shepherding import hold_roles
+
+    roles, pending = np.array([False, False]), np.zeros(2)
+    history = []
+    for k in range(30):
+        tested = np.array([k % 2 == 0, k >= 5])  # robot 0 flips every step, robot 1 changes for good at k = 5
+        roles, pending = hold_roles(roles, pending, tested, 0.02, 0.2)
+        history.append(roles.copy())
+    history = np.array(history)
+    assert not history[:, 0].any()  # never 0.2 s in a row: keeps its role
+    assert not history[:14, 1].any() and history[14:, 1].all()  # switched after 10 steps = 0.2 s of the new role
+    same, _ = hold_roles(roles, pending, np.array([True, False]), 0.02, 0.0)
+    np.testing.assert_array_equal(same, [True, False])  # no hold: the test's roles at once
+
+
+def test_role_hold_starts_from_the_tested_roles():
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0, 12, (30, 2))
+    v = rng.normal(0, 0.2, (30, 2))
+    faithful = ShepherdingController()
+    held = ShepherdingController(ShepherdingParams(role_hold=0.2))
+    state = SwarmState(p, v, 0.0)
+    for c in (faithful, held):
+        c.reset(state)
+    np.testing.assert_array_equal(faithful(state, 0.02), held(state, 0.02))  # same start, same roles
+    with pytest.raises(ValueError, match="role_hold"):
+        ShepherdingParams(role_hold=-1.0)
