@@ -147,17 +147,20 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on an ended episode: call reset() first")
         core = self.core
-        stacked = np.zeros((core.n, core.act_dim))
-        if not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a dict of agent name -> action, got {type(actions).__name__}")
-        if actions:
-            try:
-                index = [self._index[a] for a in actions]
-            except KeyError:
-                unknown = [a for a in actions if a not in self._index]
-                raise ValueError(f"actions for unknown agents {sorted(map(repr, unknown))}; agents are drone_0 … "
-                                 f"drone_{core.n - 1}") from None
-            stacked[index] = self._stack_actions(actions)
+        if len(actions) == core.n and list(actions) == self.possible_agents:  # every drone, in order
+            stacked = self._stack_actions(actions)
+        else:
+            stacked = np.zeros((core.n, core.act_dim))
+            if actions:
+                try:
+                    index = [self._index[a] for a in actions]
+                except KeyError:
+                    unknown = [a for a in actions if a not in self._index]
+                    raise ValueError(f"actions for unknown agents {sorted(map(repr, unknown))}; agents are "
+                                     f"drone_0 … drone_{core.n - 1}") from None
+                stacked[index] = self._stack_actions(actions)
         result = core.step(stacked)
         acting = self.agents
         idx = np.flatnonzero(result.acted)  # the drones of ``acting``, in the same (index) order
