@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from herdsim.controllers.base import check_range
-from herdsim.controllers.graph import NeighbourGraph, sector_index
+from herdsim.controllers.graph import NeighbourGraph, relative_velocities, sector_index
 from herdsim.controllers.negotiation import VirtualCentre
 
 OBS_LIMIT = 1.0e6
@@ -119,7 +119,7 @@ def build_observations(
     herding: np.ndarray,
     alive: np.ndarray,
     heading: float = 0.0,
-    relative_velocities: np.ndarray | None = None,
+    measured_relative: np.ndarray | None = None,
 ) -> np.ndarray:
     """Every drone's observation at once (no loop over drones).
 
@@ -133,7 +133,7 @@ def build_observations(
         herding: ``(n,)`` bool role flags ς.
         alive: ``(n,)`` bool; rows of other drones are all zero.
         heading: sector origin θ in rad (as given to ``line_of_sight``).
-        relative_velocities: ``(e, 2)`` measured v_j − v_i of the ``los`` edges (None: from ``velocities``).
+        measured_relative: ``(e, 2)`` measured v_j − v_i of the ``los`` edges (None: from ``velocities``).
 
     Returns:
         ``(n, obs_dim)`` float32, a new array, clipped to ±:data:`OBS_LIMIT`.
@@ -149,10 +149,9 @@ def build_observations(
     sector = sector_index(los.azimuth, m, heading)
     # one flat scatter of each edge's relative position, relative velocity and presence into its sector
     flat = (los.i * layout.size)[:, None] + layout.sector_columns[sector]  # (e, 5)
-    if relative_velocities is None:
-        v = velocities[:, :2]
-        relative_velocities = np.take(v, los.j, axis=0) - np.take(v, los.i, axis=0)
-    obs.reshape(-1)[flat] = np.concatenate((los.offset[:, :2], relative_velocities, np.ones((los.i.size, 1))), axis=1)
+    if measured_relative is None:
+        measured_relative = relative_velocities(los, velocities[:, :2])
+    obs.reshape(-1)[flat] = np.concatenate((los.offset[:, :2], measured_relative, np.ones((los.i.size, 1))), axis=1)
     if not alive.all():
         obs[~alive] = 0.0
     np.minimum(obs, OBS_LIMIT, out=obs)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from herdsim.controllers.base import SwarmState, check_range
-from herdsim.controllers.graph import TWO_PI, NeighbourGraph
+from herdsim.controllers.graph import TWO_PI, NeighbourGraph, relative_velocities
 
 
 @dataclass(frozen=True)
@@ -133,7 +133,7 @@ class SensingModel:
             graph: the edges measured (e.g. the line-of-sight subset of :meth:`perceive`'s graph).
             velocities: ``(n, d)`` true velocities, m/s.
         """
-        relative = velocities[graph.j] - velocities[graph.i]
+        relative = relative_velocities(graph, velocities)
         if self.params.velocity_noise > 0.0:
             relative = relative + self.rng.normal(0.0, self.params.velocity_noise, relative.shape)
         return relative

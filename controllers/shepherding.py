@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from herdsim.controllers.base import Reference, SwarmState, check_choice, check_range
-from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph
+from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph, relative_velocities
 from herdsim.controllers.negotiation import NegotiationParams, Negotiator, VirtualCentre
 
 if TYPE_CHECKING:
@@ -146,11 +146,6 @@ def interaction_force(los: NeighbourGraph, params: ShepherdingParams) -> np.ndar
 def alignment_force(los: NeighbourGraph, velocities: np.ndarray, params: ShepherdingParams) -> np.ndarray:
     """f_align of eq. 15: −Σ_{j ∈ Ñ_i} ã(r_ij)(v_i − v_j), ``(n, d)``."""
     return los.sum_over_edges(alignment_terms(los, relative_velocities(los, velocities), params))
-
-
-def relative_velocities(graph: NeighbourGraph, velocities: np.ndarray) -> np.ndarray:
-    """``(e, d)`` v_j − v_i of every edge, from ``(n, d)`` velocities."""
-    return np.take(velocities, graph.j, axis=0) - np.take(velocities, graph.i, axis=0)
 
 
 def herding_force(

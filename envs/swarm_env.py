@@ -533,7 +533,7 @@ class SwarmCore:
         velocities[:, :2] = seen.velocities
         relative = self.sensing.relative_velocities(los, true_v)  # v_j − v_i plus the measurement noise
         return build_observations(self.layout, velocities, altitude_error, centre, seen.positions, los,
-                                  self._herding, alive, relative_velocities=relative)
+                                  self._herding, alive, measured_relative=relative)
 
     def _episode_info(self, force: bool) -> dict[str, Any]:
         every = self.config.metrics_every
