@@ -1,11 +1,11 @@
 """The benchmark harness: any policy, the same scenarios, seeds and metrics, one table.
 
 A grid is policies × tasks × scenarios × swarm sizes × seeds × backends, times the robustness sweeps
-(:data:`SWEEPS`: the radio's packet loss and delay, the sensing noise and blind sector, the fraction of drones
-failing, and on MuJoCo the wind gusts and the vehicles' spread); each cell runs one episode of the env core
-(:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy with the batched policy call shape (scripted
-and learned alike) and yields one flat row: the swarm metrics at the episode's end, the settle time, the
-tracking error, the collisions, the return and the wall time.
+(:data:`SWEEPS`: the radio's packet loss, delay and bandwidth, the sensing noise and blind sector, the
+fraction of drones failing, and on MuJoCo the wind gusts and the vehicles' spread); each cell runs one
+episode of the env core (:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy with the batched
+policy call shape (scripted and learned alike) and yields one flat row: the swarm metrics at the episode's
+end, the settle time, the tracking error, the collisions, the return and the wall time.
 
     grid = Grid(policies=("shepherding", "ppo"), sizes=(20,), seeds=tuple(range(20)))
     robust = Grid(policies=("shepherding",), losses=(0.0, 0.3), delays=(0.0, 0.1), noises=(0.0, 0.2),
@@ -84,6 +84,7 @@ class Sweep:
 SWEEPS = (
     Sweep("loss", "losses", "packet loss of the negotiation radio", 1.0),
     Sweep("delay", "delays", "delay of the negotiation radio [s]", None),
+    Sweep("bandwidth", "bandwidths", "neighbours heard per sub-step (0: all)", None),
     Sweep("noise", "noises", "sensing noise σ [m, m/s]", None),
     Sweep("failure", "failure_fractions", "fraction of drones failing", 1.0),
     Sweep("blind", "blind_angles", "blind sector behind the drone [deg]", 360.0),
@@ -107,8 +108,8 @@ RESULT_FIELDS = (
 ROW_FIELDS = ("key", *KEY_FIELDS, *RESULT_FIELDS)
 """Columns of ``results.csv``."""
 
-LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "noise": 0.0, "failure": 0.0, "blind": 0.0, "gust": 0.0,
-                                   "spread": 0.0, "failed": 0}
+LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "bandwidth": 0.0, "noise": 0.0, "failure": 0.0, "blind": 0.0,
+                                   "gust": 0.0, "spread": 0.0, "failed": 0}
 """Columns added after the first format, with the value every older row had (used to upgrade old files)."""
 
 FORMAT = "herdsim-bench/2"
@@ -159,6 +160,9 @@ class Cell:
     """Packet-loss probability of the drones' negotiation radio (0: ideal)."""
     delay: float = 0.0
     """Transmission delay of the negotiation radio, s (0: instantaneous)."""
+    bandwidth: float = 0.0
+    """At most this many neighbours (a whole number) heard per robot and negotiation sub-step, a random
+    subset (0: all of them)."""
     noise: float = 0.0
     """Sensing noise σ on every measurement: neighbour offsets and own positions (m), relative and own
     velocities (m/s), swarm units (0: exact sensing). Observation-based policies see all of it; state-based
@@ -178,19 +182,21 @@ class Cell:
     @property
     def key(self) -> str:
         """Stable identity, e.g. ``shepherding|aggregate|default|n=20|seed=3|pointmass``, with ``|loss=0.2``,
-        ``|delay=0.1``, ``|noise=0.05``, ``|failure=0.1``, ``|blind=90``, ``|gust=1``, ``|spread=0.1`` added for each
-        robustness value that is not 0."""
+        ``|delay=0.1``, ``|bandwidth=2``, ``|noise=0.05``, ``|failure=0.1``, ``|blind=90``, ``|gust=1``,
+        ``|spread=0.1`` added for each robustness value that is not 0."""
         scenario = self.scenario or DEFAULT_SCENARIO
         tags = "".join(f"|{name}={getattr(self, name):g}" for name in SWEEP_NAMES if getattr(self, name))
         return f"{self.policy}|{self.task}|{scenario}|n={self.n}|seed={self.seed}|{self.backend}{tags}"
 
     def config(self, options: EpisodeOptions, **overrides: Any) -> SwarmEnvConfig:
-        """The environment configuration of this cell: a ``CommsParams(loss, delay)`` radio, sensing noise
-        ``SensingParams`` with σ = ``noise`` on all four measurements, and ``RandomFailures(failure)`` at
+        """The environment configuration of this cell: a ``CommsParams(loss, delay, bandwidth)`` radio, sensing
+        noise ``SensingParams`` with σ = ``noise`` on all four measurements, and ``RandomFailures(failure)`` at
         ``options.failure_time`` (half-way through the episode by default), a field of view of
         360° − ``blind``, a ``WindConfig`` with horizontal gusts of σ = ``gust`` and a ``VehicleRandomization``
         of ± ``spread``; ideal values set nothing."""
-        comms = CommsParams(loss=self.loss, delay=self.delay) if self.loss or self.delay else None
+        bandwidth = int(self.bandwidth) if self.bandwidth else None
+        comms = (CommsParams(loss=self.loss, delay=self.delay, bandwidth=bandwidth)
+                 if self.loss or self.delay or bandwidth else None)
         sigma = self.noise
         sensing = SensingParams(position_noise=sigma, velocity_noise=sigma, self_position_noise=sigma,
                                 self_velocity_noise=sigma, field_of_view=math.radians(360.0 - self.blind)
@@ -231,6 +237,8 @@ class Grid:
     """Packet-loss probabilities of the negotiation radio to sweep (robustness: degradation curves)."""
     delays: tuple[float, ...] = (0.0,)
     """Delays of the negotiation radio to sweep, s."""
+    bandwidths: tuple[float, ...] = (0.0,)
+    """Neighbours heard per sub-step to sweep, whole numbers (0: all; see :attr:`Cell.bandwidth`)."""
     noises: tuple[float, ...] = (0.0,)
     """Sensing noise levels σ to sweep (see :attr:`Cell.noise`)."""
     failure_fractions: tuple[float, ...] = (0.0,)
@@ -268,6 +276,9 @@ class Grid:
         for sweep in SWEEPS:
             for value in getattr(self, sweep.grid):
                 check_range(owner, sweep.grid, value, 0.0, sweep.high, high_open=sweep.high is not None)
+        for value in self.bandwidths:
+            if value != int(value):
+                raise ValueError(f"{owner}.bandwidths holds {value!r}: give whole numbers of neighbours (0: all)")
         for fraction, n in itertools.product(self.failure_fractions, self.sizes):
             if round(fraction * n) > n - 2:
                 raise ValueError(f"{owner}.failure_fractions holds {fraction!r}: {round(fraction * n)} of n = {n} "

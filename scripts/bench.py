@@ -82,6 +82,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="packet-loss probabilities of the negotiation radio to sweep (default: 0)")
     parser.add_argument("--delays", nargs="+", type=float, default=None,
                         help="delays of the negotiation radio to sweep, s (default: 0)")
+    parser.add_argument("--bandwidths", nargs="+", type=float, default=None,
+                        help="neighbours heard per negotiation sub-step to sweep (0: all; default: 0)")
     parser.add_argument("--noises", nargs="+", type=float, default=None,
                         help="sensing noise σ to sweep, on neighbour and own positions (m) and velocities "
                              "(m/s) (default: 0)")

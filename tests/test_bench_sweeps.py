@@ -162,6 +162,8 @@ def test_flags_and_config_file_for_the_sweeps(tmp_path):
         ({"spreads": [0.1]}, "Grid.spreads"),  # so do the vehicles
         ({"spreads": [1.0], "backends": ["mujoco"]}, "Grid.spreads"),
         ({"blind_angles": [360.0]}, "Grid.blind_angles"),
+        ({"bandwidths": [1.5]}, "Grid.bandwidths"),
+        ({"bandwidths": [-1.0]}, "Grid.bandwidths"),
         ({"gusts": [-1.0], "backends": ["mujoco"]}, "Grid.gusts"),
     ],
 )
@@ -216,3 +218,22 @@ def test_blind_sector_and_vehicle_spread_sweeps():
     assert grid.spreads == (0.0, 0.2) and grid.blind_angles == (0.0, 60.0) and len(grid.cells()) == 4
     line = bench_cli.command_line(grid, settings)
     assert "--spreads 0 0.2" in line and "--blind-angles 0 60" in line
+
+
+def test_bandwidth_sweep_limits_the_neighbours_heard():
+    cell = Cell("shepherding", "aggregate", None, 20, 0, "pointmass", bandwidth=2.0)
+    assert cell.key.endswith("|pointmass|bandwidth=2")
+    comms = cell.config(OPTIONS).comms
+    assert comms.bandwidth == 2 and comms.loss == 0.0
+    assert Cell("shepherding", "aggregate", None, 20, 0, "pointmass").config(OPTIONS).comms is None
+    short = EpisodeOptions(episode_seconds=4.0)
+
+    def error(bandwidth: float) -> float:  # mean over three starts of the negotiated centre's error
+        rows = [run_cell(Cell("shepherding", "aggregate", None, 20, seed, "pointmass", bandwidth=bandwidth), short)
+                for seed in range(3)]
+        assert all(r["bandwidth"] == bandwidth for r in rows)
+        return float(np.mean([r["negotiation_pos_error"] for r in rows]))
+
+    assert error(1.0) > 1.2 * error(0.0)  # one neighbour heard per sub-step: a slower consensus
+    grid, settings = parse("--policies", "shepherding", "--bandwidths", "0", "2", "--seeds", "0")
+    assert grid.bandwidths == (0.0, 2.0) and "--bandwidths 0 2" in bench_cli.command_line(grid, settings)
