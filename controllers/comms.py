@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from herdsim.controllers.base import Reference, check_choice, check_range
+from herdsim.controllers.base import Reference, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
 from herdsim.controllers.negotiation import (
     NegotiationParams,
@@ -241,6 +241,8 @@ class LossyNegotiator(Negotiator):
         indptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(graph.degree, out=indptr[1:])
         incidence = csr_matrix((np.ones(e), np.arange(e), indptr), shape=(n, e))  # Σ over each robot's edges
+        samples = (sample_reference(self.reference, t + h * np.arange(params.substeps))
+                   if self.reference is not None else None)  # (substeps, d) p_t, v_t, a_t
         for k in range(params.substeps):
             s = links.count + k
             links.history[(s % depth) * n:(s % depth + 1) * n] = packed
@@ -257,10 +259,7 @@ class LossyNegotiator(Negotiator):
                 np.copyto(copy.reshape(-1), received.reshape(-1), where=np.repeat(newer, copy.shape[1]))
             degree = incidence @ (stamp > NEVER).astype(float)  # γ_i over heard edges
             disagreement = degree[:, None] * packed - incidence @ copy  # unheard copies are 0
-            ref = None
-            if self.reference is not None:
-                r = self.reference(t + k * h)
-                ref = (r.position, r.velocity, r.acceleration)
+            ref = None if samples is None else tuple(x[k] for x in samples)
             c2 = velocity_gain(degree, params)
             a_hat[:] = negotiation_acceleration(
                 p_hat, v_hat, a_hat, disagreement, degree, c2, params, self.informed, ref
