@@ -78,23 +78,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"initial layouts, or '{DEFAULT_SCENARIO}' for each task's own (default)")
     parser.add_argument("--sizes", nargs="+", type=int, default=None, help="swarm sizes n (default: 20)")
     parser.add_argument("--seeds", nargs="+", default=None, help="seeds and ranges, e.g. 0-19 (default: 0-4)")
-    parser.add_argument("--losses", nargs="+", type=float, default=None,
-                        help="packet-loss probabilities of the negotiation radio to sweep (default: 0)")
-    parser.add_argument("--delays", nargs="+", type=float, default=None,
-                        help="delays of the negotiation radio to sweep, s (default: 0)")
-    parser.add_argument("--bandwidths", nargs="+", type=float, default=None,
-                        help="neighbours heard per negotiation sub-step to sweep (0: all; default: 0)")
-    parser.add_argument("--noises", nargs="+", type=float, default=None,
-                        help="sensing noise σ to sweep, on neighbour and own positions (m) and velocities "
-                             "(m/s) (default: 0)")
-    parser.add_argument("--failure-fractions", nargs="+", type=float, default=None,
-                        help="fractions of the drones failing (motors out) to sweep (default: 0)")
-    parser.add_argument("--blind-angles", nargs="+", type=float, default=None,
-                        help="blind sectors behind the drones to sweep, degrees (default: 0, all-round view)")
-    parser.add_argument("--gusts", nargs="+", type=float, default=None,
-                        help="wind gust σ to sweep, m/s per horizontal axis (MuJoCo backend; default: 0)")
-    parser.add_argument("--spreads", nargs="+", type=float, default=None,
-                        help="vehicle spreads ± to sweep: mass, inertia, thrust, motor lag (MuJoCo; default: 0)")
+    for sweep in SWEEPS:  # one flag per robustness axis, e.g. --losses, --failure-fractions
+        parser.add_argument(f"--{sweep.grid.replace('_', '-')}", nargs="+", type=float, default=None,
+                            help=f"values to sweep of the {sweep.label} (default: 0)")
     parser.add_argument("--failure-time", type=float, default=None,
                         help="when the failing drones fail, s after the start (default: half-way through)")
     parser.add_argument("--backends", nargs="+", default=None,
