@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib.util
 import warnings
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -16,11 +17,16 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
+import herdsim.controllers
+import herdsim.envs
 from herdsim.envs.gym_env import ENV_IDS, HerdGymEnv, register_envs
 from herdsim.envs.metrics import SNAPSHOT_KEYS
 from herdsim.envs.pettingzoo_env import HerdParallelEnv, env, parallel_env
 from herdsim.envs.swarm_env import SwarmEnvConfig
 from herdsim.envs.tasks import REWARD_TERMS, TASKS, TerminationParams
+
+SOURCE_DIRS = tuple(Path(m.__file__).resolve().parent for m in (herdsim.envs, herdsim.controllers))
+"""Where herdsim's own code lives (not any path that happens to contain 'herdsim', such as a checkout's .venv)."""
 
 HAS_MUJOCO_BACKEND = importlib.util.find_spec("herdsim.envs.quadrotor") is not None
 BACKENDS = [
@@ -96,7 +102,8 @@ def test_gymnasium_check_env(backend, task):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(HerdGymEnv(**small(backend, task, render_mode="rgb_array")))
-    assert not [w for w in caught if "herdsim" in str(w.filename) or "obs" in str(w.message).lower()]
+    ours = [w for w in caught if any(Path(w.filename).resolve().is_relative_to(d) for d in SOURCE_DIRS)]
+    assert not ours and not [w for w in caught if "obs" in str(w.message).lower()]
 
 
 def test_registered_ids_are_idempotent_and_make_the_task():
