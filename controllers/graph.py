@@ -126,6 +126,58 @@ def _candidate_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, 
     return i[order], j[order]
 
 
+def world_metric_graph(positions: np.ndarray, alive: np.ndarray, radius: float) -> NeighbourGraph:
+    """Metric graphs of ``n_worlds`` independent worlds as one block-diagonal graph over all their robots.
+
+    Node ``w * n + k`` is robot k of world w; an edge never joins two worlds, and dead robots have none.
+    Each world's block holds exactly the edges, offsets and order that :func:`metric_graph` gives for the
+    live robots of that world alone, so a batch of worlds and the same worlds one at a time agree bit for
+    bit.
+
+    Args:
+        positions: ``(n_worlds, n, d)`` positions, metres.
+        alive: ``(n_worlds, n)`` bool.
+        radius: r_s, metres (strict, as eq. 2).
+
+    Returns:
+        The graph over ``n_worlds * n`` nodes, edges sorted by receiving node then neighbour.
+    """
+    positions = np.asarray(positions, dtype=float)
+    worlds, n, _ = positions.shape
+    if n > DENSE_MAX:  # a tree per world: O(n·k) each
+        parts = []
+        for w in range(worlds):
+            live = np.flatnonzero(alive[w])
+            g = metric_graph(positions[w, live], radius) if live.size >= 2 else None
+            if g is not None:
+                parts.append((w * n + live[g.i], w * n + live[g.j], g.offset, g.distance, g.azimuth))
+        if not parts:
+            return _empty_graph(worlds * n, positions.shape[-1])
+        i, j, offset, distance, azimuth = (np.concatenate(x) for x in zip(*parts, strict=True))
+        return NeighbourGraph(worlds * n, i, j, offset, distance, azimuth)
+    squared = np.zeros((worlds, n, n))
+    for x in np.moveaxis(positions, -1, 0):  # one coordinate at a time, as _candidate_pairs
+        delta = x[:, None, :] - x[:, :, None]
+        squared += delta * delta
+    close = squared <= radius * radius * (1.0 + 1e-12)
+    close &= alive[:, :, None] & alive[:, None, :]
+    close[:, np.arange(n), np.arange(n)] = False
+    w, i, j = np.nonzero(close)
+    i, j = w * n + i, w * n + j
+    flat = positions.reshape(worlds * n, -1)
+    offset = np.take(flat, j, axis=0) - np.take(flat, i, axis=0)
+    distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
+    if distance.size and distance.max() >= radius:
+        keep = distance < radius
+        i, j, offset, distance = i[keep], j[keep], offset[keep], distance[keep]
+    return NeighbourGraph(worlds * n, i, j, offset, distance, np.arctan2(offset[:, 1], offset[:, 0]))
+
+
+def _empty_graph(n: int, d: int) -> NeighbourGraph:
+    empty = np.zeros(0, dtype=np.int64)
+    return NeighbourGraph(n, empty, empty.copy(), np.zeros((0, d)), np.zeros(0), np.zeros(0))
+
+
 def sector_index(azimuth: np.ndarray, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:
     """Vision sector of each neighbour: k such that ⟨θ_ij − θ_i⟩ ∈ [k·2π/m, (k+1)·2π/m) (SPEC A5).
 

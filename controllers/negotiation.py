@@ -18,6 +18,11 @@ from scipy.sparse import csr_matrix
 from herdsim.controllers.base import Reference, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
 
+MAX_SUBSTEPS = 10_000
+"""Most negotiation sub-steps per control step (a sub-step is one sparse product over the swarm)."""
+MAX_INIT_TIME = 600.0
+"""Longest initialisation phase, s (the flight mission uses 30 s)."""
+
 
 @dataclass(frozen=True)
 class NegotiationParams:
@@ -28,19 +33,22 @@ class NegotiationParams:
     alpha1: float = 6.0
     """α1 > 0 of the velocity gain c2_i = α1 + c1 / (α1 γ_i) (Table 1: 6)."""
     substeps: int = 10
-    """Negotiation sub-steps per control step (h = dt / substeps; 10 at dt = 10 ms gives h = 1 ms)."""
+    """Negotiation sub-steps per control step, an integer in [1, MAX_SUBSTEPS] (h = dt / substeps; 10 at
+    dt = 10 ms gives h = 1 ms)."""
     init_time: float = 0.0
-    """Initialisation phase length in s: negotiate with robots held still before control (0 = off)."""
+    """Initialisation phase length in s, in [0, MAX_INIT_TIME]: negotiate with robots held still before
+    control (0 = off)."""
     init_tolerance: float = 0.01
     """The initialisation phase stops early once all p̂_i lie within this many metres of each other."""
 
     def __post_init__(self) -> None:
         check_range("NegotiationParams", "c1", self.c1, 0.0, low_open=True)
         check_range("NegotiationParams", "alpha1", self.alpha1, 0.0, low_open=True)
-        check_range("NegotiationParams", "substeps", self.substeps, 1)
-        if int(self.substeps) != self.substeps:
-            raise ValueError(f"NegotiationParams.substeps = {self.substeps!r} is invalid: it must be an integer >= 1")
-        check_range("NegotiationParams", "init_time", self.init_time, 0.0)
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or not (
+                1 <= self.substeps <= MAX_SUBSTEPS):
+            raise ValueError(f"NegotiationParams.substeps = {self.substeps!r} is invalid: it must be an integer "
+                             f"in [1, {MAX_SUBSTEPS}]")
+        check_range("NegotiationParams", "init_time", self.init_time, 0.0, MAX_INIT_TIME)
         check_range("NegotiationParams", "init_tolerance", self.init_tolerance, 0.0, low_open=True)
 
 
@@ -132,7 +140,7 @@ dense product beats a sparse one there. Larger swarms get CSR (O(e) memory and w
 
 def negotiation_operator(
     graph: NeighbourGraph, params: NegotiationParams, informed: np.ndarray | None = None, tracking: bool = False,
-    dense: bool | None = None,
+    dense: bool | None = None, world_size: int | None = None,
 ) -> csr_matrix | np.ndarray:
     """The protocol as one matrix: ``â = K @ [p̂; v̂; â_prev] + forcing`` (eqs. 3, 8a, 8b).
 
@@ -144,10 +152,14 @@ def negotiation_operator(
 
     Args:
         dense: return a dense array (True), CSR (False), or choose by size (None: dense up to
-            :data:`DENSE_OPERATOR_MAX` robots).
+            :data:`DENSE_OPERATOR_MAX` robots per world).
+        world_size: robots per world of a block-diagonal graph of several worlds (None: one world); the
+            dense form is then one ``(size, 3 size)`` operator per world, ``(n_worlds, size, 3 size)``,
+            acting on each world's own ``[p̂; v̂; â]``.
 
     Returns:
-        ``(n, 3n)`` matrix K, a numpy array or a CSR matrix with the same entries.
+        ``(n, 3n)`` matrix K (a numpy array or a CSR matrix with the same entries), or the per-world
+        ``(n_worlds, size, 3 size)`` array.
     """
     n = graph.n
     degree = graph.degree
@@ -157,9 +169,11 @@ def negotiation_operator(
     hears = tracking & ~informed & (degree > 0)  # rows carrying the (8b) neighbour-acceleration term
     diag_p = -params.c1 * (gamma + informed)
     diag_v = -c2 * (gamma + informed) - (0.0 if tracking else 1.0)
-    if n <= DENSE_OPERATOR_MAX if dense is None else dense:
-        return _dense_operator(graph, params.c1, c2, np.where(hears, 1.0 / np.maximum(gamma, 1.0), 0.0),
-                               diag_p, diag_v, tracking)
+    size = n if world_size is None else world_size
+    if size <= DENSE_OPERATOR_MAX if dense is None else dense:
+        operator = _dense_operator(graph, params.c1, c2, np.where(hears, 1.0 / np.maximum(gamma, 1.0), 0.0),
+                                   diag_p, diag_v, tracking, size)
+        return operator[0] if world_size is None else operator
     ptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(degree, out=ptr[1:])
     local = np.arange(graph.i.size) - ptr[graph.i]  # index of each edge within its row
@@ -188,19 +202,21 @@ def negotiation_operator(
 
 def _dense_operator(
     graph: NeighbourGraph, c1: float, c2: np.ndarray, hear_weight: np.ndarray, diag_p: np.ndarray,
-    diag_v: np.ndarray, tracking: bool,
+    diag_v: np.ndarray, tracking: bool, size: int,
 ) -> np.ndarray:
-    """:func:`negotiation_operator` as an ``(n, 3n)`` array: the adjacency scaled per block and row."""
+    """:func:`negotiation_operator` as ``(n_worlds, size, 3 size)`` arrays, one per world of ``size`` robots
+    (edges never join two worlds): the adjacency scaled per block and row."""
     n = graph.n
-    operator = np.zeros((n, 3 * n))
-    flat, blocks = operator.reshape(-1), operator.reshape(n, 3, n)
-    flat[graph.i * (3 * n) + graph.j] = c1
+    operator = np.zeros((n // size, size, 3 * size))
+    rows = operator.reshape(n, 3 * size)  # row r: robot r of the batch, columns local to its world
+    flat, blocks = operator.reshape(-1), operator.reshape(n, 3, size)
+    flat[graph.i * (3 * size) + graph.j % size] = c1
     np.multiply(blocks[:, 0, :], (c2 / c1)[:, None], out=blocks[:, 1, :])
     if tracking:
         np.multiply(blocks[:, 0, :], (hear_weight / c1)[:, None], out=blocks[:, 2, :])
-    diagonal = np.arange(n) * (3 * n + 1)
-    flat[diagonal] = diag_p
-    flat[diagonal + n] = diag_v
+    local = np.arange(n) % size
+    rows[np.arange(n), local] = diag_p
+    rows[np.arange(n), size + local] = diag_v
     return operator
 
 
@@ -220,8 +236,8 @@ def _product_into(operator: csr_matrix | np.ndarray, x: np.ndarray, out: np.ndar
     """``out[:] = operator @ x`` (``out`` may be a view of ``x``: numpy buffers the overlap)."""
     if isinstance(operator, np.ndarray):
         np.matmul(operator, x, out=out)
-    else:
-        out[:] = operator @ x
+    else:  # one CSR over every robot of every world, x and out in the one-world layout
+        out[:] = (operator @ x.reshape(-1, x.shape[-1])).reshape(out.shape)
 
 
 class Negotiator:
@@ -234,8 +250,12 @@ class Negotiator:
         neg.centre.p_hat, neg.centre.v_hat, neg.centre.a_hat
     """
 
-    def __init__(self, params: NegotiationParams | None = None) -> None:
+    def __init__(self, params: NegotiationParams | None = None, world_size: int | None = None) -> None:
         self.params = params or NegotiationParams()
+        self.world_size = world_size
+        """Robots per world when the graph holds several independent worlds as consecutive blocks of this
+        size (None: one world). Each world then gets its own dense operator, so that a batch of worlds
+        and the same worlds one at a time compute bit for bit the same estimates."""
         self.centre: VirtualCentre | None = None
         self.informed: np.ndarray | None = None
         self.reference: Reference | None = None
@@ -265,6 +285,17 @@ class Negotiator:
         self.reset(estimates.p_hat, informed=informed, reference=reference)
         self.centre = estimates
 
+    def reset_rows(self, rows: np.ndarray, positions: np.ndarray, informed: np.ndarray | None = None) -> None:
+        """Restart the robots ``rows`` ((k,) int) at ``(k, d)`` positions (p̂ = p, v̂ = â = 0) with a new
+        ``(k,)`` informed mask, leaving the others as they are (a new episode in some worlds of a batch)."""
+        if self.centre is None:
+            raise RuntimeError("Negotiator.reset_rows called before reset()")
+        c = self.centre
+        c.p_hat[rows], c.v_hat[rows], c.a_hat[rows] = positions, 0.0, 0.0
+        if self.informed is not None and informed is not None:
+            self.informed[rows] = informed
+        self._operator = None  # the informed robots (rows of K) may have changed
+
     def retain(self, keep: np.ndarray) -> None:
         """Remove failed robots: keep the rows where ``keep`` ((n,) bool) is True; the rest negotiate on."""
         if self.centre is None:
@@ -277,7 +308,12 @@ class Negotiator:
         self._operator = None
 
     def step(self, graph: NeighbourGraph, t: float, dt: float) -> VirtualCentre:
-        """Advance the estimates from ``t`` to ``t + dt`` with the graph frozen; returns the new centre."""
+        """Advance the estimates from ``t`` to ``t + dt`` with the graph frozen; returns the new centre.
+
+        ``t`` is a scalar, or an ``(n,)`` array of each robot's clock (worlds of a batch run their own
+        episodes); with an array the reference is sampled at ``(substeps, n)`` times and must return
+        ``(substeps, n, d)`` arrays.
+        """
         if self.centre is None:
             raise RuntimeError("Negotiator.step called before reset()")
         params = self.params
@@ -286,27 +322,37 @@ class Negotiator:
         h = dt / params.substeps
         n = graph.n
         if tracking:  # eq. 8a's reference terms of every sub-step, sampled at once: (substeps, n, d)
-            samples = sample_reference(self.reference, t + h * np.arange(params.substeps))
-            forcing = reference_forcing(c2, self.informed, params, tuple(x[:, None, :] for x in samples))
-        stacked = np.vstack([self.centre.p_hat, self.centre.v_hat, self.centre.a_hat])  # (3n, d)
-        p_hat, v_hat, a_hat = stacked[:n], stacked[n:2 * n], stacked[2 * n:]
+            offsets = h * np.arange(params.substeps)
+            times = offsets + t if np.ndim(t) == 0 else offsets[:, None] + np.asarray(t)[None, :]
+            samples = sample_reference(self.reference, times)
+            forcing = reference_forcing(c2, self.informed, params,
+                                        tuple(x if x.ndim == 3 else x[:, None, :] for x in samples))
+        worlds = operator.shape[0] if isinstance(operator, np.ndarray) and operator.ndim == 3 else 1
+        size = n // worlds
+        d = self.centre.p_hat.shape[1]
+        stacked = np.empty((worlds, 3, size, d))  # per world [p̂; v̂; â], the operator's column layout
+        for row, x in enumerate((self.centre.p_hat, self.centre.v_hat, self.centre.a_hat)):
+            stacked[:, row] = x.reshape(worlds, size, d)
+        p_hat, v_hat, a_hat = stacked[:, 0], stacked[:, 1], stacked[:, 2]
+        flat = stacked.reshape(worlds, 3 * size, d)
+        forcing_w = forcing.reshape(params.substeps, worlds, size, d) if tracking else None
         for k in range(params.substeps):
-            _product_into(operator, stacked, a_hat)  # reads the previous â (eq. 8b) before writing the new
+            _product_into(operator, flat, a_hat)  # reads the previous â (eq. 8b) before writing the new
             if tracking:
-                a_hat += forcing[k]
+                a_hat += forcing_w[k]
             v_hat += h * a_hat
             p_hat += h * v_hat
-        self.centre = VirtualCentre(p_hat, v_hat, a_hat)
+        self.centre = VirtualCentre(p_hat.reshape(n, d), v_hat.reshape(n, d), a_hat.reshape(n, d))
         return self.centre
 
     def _operator_for(self, graph: NeighbourGraph, tracking: bool) -> tuple[csr_matrix | np.ndarray, np.ndarray]:
         """The operator K and the gains c2 of ``graph``, reused while its edges stay the same (K depends on
         the links only; in a settled swarm they rarely change from one control step to the next)."""
         cached = self._operator
-        if (cached is not None and cached[2].shape[0] == graph.n and cached[0].size == graph.i.size
+        if (cached is not None and cached[3].shape[0] == graph.n and cached[0].size == graph.i.size
                 and np.array_equal(cached[0], graph.i) and np.array_equal(cached[1], graph.j)):
             return cached[2], cached[3]
-        operator = negotiation_operator(graph, self.params, self.informed, tracking)
+        operator = negotiation_operator(graph, self.params, self.informed, tracking, world_size=self.world_size)
         c2 = velocity_gain(graph.degree, self.params)
         self._operator = (graph.i, graph.j, operator, c2)
         return operator, c2

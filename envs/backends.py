@@ -108,6 +108,19 @@ class PointMassBackend:
         self._z = positions[:, 2].copy()
         self._frozen = np.zeros(self.n, dtype=bool)
 
+    def reset_worlds(self, rows: np.ndarray, positions: np.ndarray, rngs: list[np.random.Generator]) -> None:
+        """Start drones ``rows`` ((k,) int: whole worlds, world-major) at rest at ``(k, 3)`` positions; the
+        other drones are left as they are. ``rngs`` (one per world reset) are not drawn from."""
+        positions = np.asarray(positions, dtype=float)
+        if self._swarm is None:
+            self._swarm = PointMassSwarm(np.zeros((self.n, 2)), dt=self.control_dt)
+        swarm = self._swarm
+        swarm.positions[rows] = positions[:, :2]
+        swarm.velocities[rows] = 0.0
+        swarm.alive[rows] = True
+        self._z[rows] = positions[:, 2]
+        self._frozen[rows] = False
+
     def _live(self) -> PointMassSwarm:
         if self._swarm is None:
             raise RuntimeError("PointMassBackend used before reset()")
@@ -139,9 +152,10 @@ class PointMassBackend:
         self._frozen |= mask
         self._live().velocities[mask] = 0.0
 
-    def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None
-               ) -> np.ndarray:
-        return top_down_image(self._live().positions, ~self._frozen, herding, target, width, height)
+    def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None,
+               rows: slice | None = None) -> np.ndarray:
+        rows = slice(None) if rows is None else rows  # one world's drones of a batch
+        return top_down_image(self._live().positions[rows], ~self._frozen[rows], herding, target, width, height)
 
     def close(self) -> None:
         self._swarm = None
@@ -285,8 +299,8 @@ class MuJoCoBackend:
             self.swarm.disable(new)
         self._frozen |= mask
 
-    def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None
-               ) -> np.ndarray:
+    def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None,
+               rows: slice | None = None) -> np.ndarray:
         from herdsim.envs.rendering import SwarmRenderer
 
         if self._renderer is None or (self._renderer.width, self._renderer.height) != (width, height):

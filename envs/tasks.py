@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from herdsim.controllers.base import Reference, check_range
+from herdsim.controllers.base import Reference, ReferenceSample, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
 from herdsim.envs.scenarios import SCENARIOS, Delayed, StraightThenCircle, ToTarget, informed_mask
 
@@ -119,6 +119,72 @@ class Episode:
     takeoff_time: np.ndarray
 
 
+class WorldReferences:
+    """The references of a batch of worlds, one per world, sampled together.
+
+    ``refs(t)`` with ``(n_worlds,)`` times gives each world's sample as ``(n_worlds, d)`` arrays; with
+    ``(T, n_worlds * n)`` per-robot times (the negotiation's sub-steps, robots in world-major order) it
+    gives ``(T, n_worlds * n, d)`` arrays, every robot its own world's reference.
+
+    Args:
+        references: one reference per world (``vectorized``: each takes a ``(T,)`` array of times).
+        n: robots per world.
+    """
+
+    vectorized = True
+
+    def __init__(self, references: list[Reference], n: int) -> None:
+        self.references = list(references)
+        self.n = n
+
+    def __call__(self, t: float | np.ndarray) -> ReferenceSample:
+        t = np.asarray(t, dtype=float)
+        if t.ndim == 1:
+            samples = [ref(float(tw)) for ref, tw in zip(self.references, t, strict=True)]
+            return ReferenceSample(*(np.stack([np.asarray(getattr(x, f), dtype=float) for x in samples])
+                                     for f in ("position", "velocity", "acceleration")))
+        per_world = [sample_reference(ref, t[:, w * self.n]) for w, ref in enumerate(self.references)]
+        return ReferenceSample(*(np.repeat(np.stack([x[f] for x in per_world], axis=1), self.n, axis=1)
+                                 for f in range(3)))
+
+
+@dataclass(frozen=True, eq=False)
+class Episodes:
+    """The episodes of a batch of worlds, stacked (each field of :class:`Episode` with a world axis first).
+
+    Attributes:
+        positions: ``(n_worlds, n, 3)``.
+        informed: ``(n_worlds, n)`` bool.
+        reference: :class:`WorldReferences`, or None for tasks without a reference.
+        centroid: ``(n_worlds, 2)``.
+        takeoff_time: ``(n_worlds, n)``.
+        worlds: the per-world :class:`Episode` objects.
+    """
+
+    positions: np.ndarray
+    informed: np.ndarray
+    reference: WorldReferences | None
+    centroid: np.ndarray
+    takeoff_time: np.ndarray
+    worlds: list[Episode]
+
+    @classmethod
+    def stack(cls, episodes: list[Episode]) -> Episodes:
+        n = episodes[0].positions.shape[0]
+        refs = [e.reference for e in episodes]
+        reference = None if refs[0] is None else WorldReferences(refs, n)
+        return cls(np.stack([e.positions for e in episodes]), np.stack([e.informed for e in episodes]), reference,
+                   np.stack([e.centroid for e in episodes]), np.stack([e.takeoff_time for e in episodes]),
+                   list(episodes))
+
+    def replaced(self, worlds: np.ndarray, episodes: list[Episode]) -> Episodes:
+        """These episodes with those of ``worlds`` ((k,) int) replaced by ``episodes`` (k of them)."""
+        merged = list(self.worlds)
+        for w, episode in zip(worlds, episodes, strict=True):
+            merged[int(w)] = episode
+        return Episodes.stack(merged)
+
+
 @dataclass(frozen=True, eq=False)
 class StepContext:
     """Everything a task needs to score one control step (arrays over all n drones).
@@ -151,9 +217,9 @@ class StepContext:
     max_acceleration: float
 
 
-def compact_radius(n: int, spacing: float) -> float:
+def compact_radius(n: int | np.ndarray, spacing: float) -> float | np.ndarray:
     """Radius of a hexagonally packed disc of ``n`` drones at ``spacing`` (plus half a spacing)."""
-    return spacing * math.sqrt(max(n, 1) * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * spacing
+    return spacing * np.sqrt(np.maximum(n, 1) * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * spacing
 
 
 def nearest_distances(los: NeighbourGraph, r_s: float) -> np.ndarray:
@@ -185,35 +251,39 @@ def component_sizes(graph: NeighbourGraph) -> np.ndarray:
 def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarray:
     """The weighted reward terms of every drone (zero for drones that did not act this step).
 
+    Every swarm-level quantity (the live count, the target centre, the mean spacing, the components) is
+    taken per world: the arrays of ``ctx`` may carry leading world axes, ``(..., n)``.
+
     Args:
         ctx: the step's arrays.
         params: weights and scales.
         r_s: sensing range, swarm units.
 
     Returns:
-        ``(len(REWARD_TERMS), n)`` float64, one row per term in :data:`REWARD_TERMS` order; the column sums
-        are the rewards.
+        ``(len(REWARD_TERMS), ..., n)`` float64, one row per term in :data:`REWARD_TERMS` order; the sums
+        over the first axis are the rewards.
     """
     alive = ctx.alive
-    n_alive = max(int(alive.sum()), 1)
+    count = alive.sum(axis=-1)[..., None]  # (..., 1) live drones per world
+    n_alive = np.maximum(count, 1)
     p_c, v_c = ctx.target
     radius = compact_radius(n_alive, 2.0 * params.safe_distance)
-    nearest = nearest_distances(ctx.los, r_s)
-    mean_nearest = float(nearest @ alive) / n_alive if alive.any() else float(r_s)
+    nearest = nearest_distances(ctx.los, r_s).reshape(alive.shape)
+    mean_nearest = np.where(count > 0, (nearest * alive).sum(axis=-1, keepdims=True) / n_alive, float(r_s))
     # squared norms of the cohesion gap, the velocity slip and the realised acceleration, in one pass
-    vectors = np.stack((ctx.positions - p_c, ctx.velocities - v_c, ctx.acceleration))  # (3, n, 2)
-    squared = np.einsum("knd,knd->kn", vectors, vectors)
-    penalty = np.empty((len(REWARD_TERMS), ctx.alive.shape[0]))  # each row in [0, 1], order of REWARD_TERMS
+    vectors = np.stack((ctx.positions - p_c[..., None, :], ctx.velocities - v_c[..., None, :], ctx.acceleration))
+    squared = np.einsum("...d,...d->...", vectors, vectors)  # (3, ..., n)
+    penalty = np.empty((len(REWARD_TERMS), *alive.shape))  # each row in [0, 1], order of REWARD_TERMS
     penalty[0] = np.sqrt(squared[0]) / radius - 1.0
     penalty[1] = 1.0 - nearest / params.safe_distance
     penalty[2] = np.abs(nearest - mean_nearest) / mean_nearest
     penalty[3] = np.sqrt(squared[1]) / params.speed_scale
     penalty[4] = squared[2] / ctx.max_acceleration**2
-    penalty[5] = 1.0 - component_sizes(ctx.graph) / n_alive
+    penalty[5] = 1.0 - component_sizes(ctx.graph).reshape(alive.shape) / n_alive
     penalty[6] = np.abs(ctx.altitude_error) / params.altitude_tolerance
     np.clip(penalty, 0.0, 1.0, out=penalty)
     penalty[7] = ctx.terminated
-    return penalty * (-params.weights[:, None] * ctx.acted)
+    return penalty * (-params.weights.reshape(-1, *(1,) * alive.ndim) * ctx.acted)
 
 
 def terminations(
@@ -275,19 +345,23 @@ class Task:
 
     def target(self, t: float, episode: Episode, positions: np.ndarray, alive: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
-        """Target centre ``((2,) position, (2,) velocity)``: here the live drones' centroid, at rest."""
-        if not alive.any():
-            return episode.centroid, np.zeros(2)
-        centre = positions.mean(axis=0) if alive.all() else positions[alive].mean(axis=0)
-        return centre, np.zeros(2)
+        """Target centre ``((..., 2) position, (..., 2) velocity)``: here the live drones' centroid, at rest.
+
+        ``t`` is a time, or ``(n_worlds,)`` times with :class:`Episodes`, ``(n_worlds, n, 2)`` positions and
+        ``(n_worlds, n)`` alive flags.
+        """
+        count = alive.sum(axis=-1)[..., None]
+        centre = (positions * alive[..., None]).sum(axis=-2) / np.maximum(count, 1)
+        centre = np.where(count > 0, centre, episode.centroid)
+        return centre, np.zeros_like(centre)
 
     def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:
-        """``(n,)`` z_ref at time ``t``: the cruise altitude."""
-        return np.full(episode.positions.shape[0], altitude)
+        """``(..., n)`` z_ref at time ``t`` (``(n_worlds,)`` times with :class:`Episodes`): the cruise altitude."""
+        return np.full(episode.positions.shape[:-1], altitude)
 
     def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None) -> np.ndarray:
-        """``(n,)`` bool: drones whose horizontal command is applied (all, unless taking off)."""
-        return np.ones(z.shape[0], dtype=bool)
+        """``(..., n)`` bool: drones whose horizontal command is applied (all, unless taking off)."""
+        return np.ones(z.shape, dtype=bool)
 
     def _layout(self, rng: np.random.Generator, n: int, scenario: str | None, r_s: float) -> np.ndarray:
         name = scenario or self.default_scenario
@@ -404,12 +478,12 @@ class MissionTask(TrackTask):
 
     def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:
         start = episode.positions[:, 2]
-        climbed = self.climb_rate * np.maximum(t - episode.takeoff_time, 0.0)
+        climbed = self.climb_rate * np.maximum(np.asarray(t, dtype=float)[..., None] - episode.takeoff_time, 0.0)
         return np.minimum(start + climbed, np.maximum(start, altitude))
 
     def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None) -> np.ndarray:
         if ground is None:
-            return np.ones(z.shape[0], dtype=bool)
+            return np.ones(z.shape, dtype=bool)
         return z >= ground + self.gate_fraction * (altitude - ground)
 
 

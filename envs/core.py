@@ -1,0 +1,561 @@
+"""The one swarm core: ``n_worlds`` independent worlds of ``n`` drones stepped together, batch-first.
+
+Every array the core holds or returns has the worlds first: ``(n_worlds, n, …)``. Internally the worlds
+are one block-diagonal swarm of ``n_worlds · n`` drones (world-major), so each stage of a control step
+is one array operation over all worlds: the backend integrates every drone at once, the metric graph is
+built per world (:func:`~herdsim.controllers.graph.world_metric_graph`: an edge never joins two worlds),
+the negotiation runs one dense operator per world, the line-of-sight sectors and observations are
+per drone, and every swarm-level quantity (centroid, components, mean spacing, metrics) is taken per
+world. A batch of B worlds and the same B worlds stepped one at a time give the same numbers, bit for
+bit on point masses (tested).
+
+    core = SwarmCore(SwarmEnvConfig(n_drones=20), n_worlds=64)
+    obs, infos = core.reset([np.random.default_rng(s) for s in range(64)])  # (64, 20, 41), 64 dicts
+    result = core.step(actions)                 # (64, 20, act_dim) in; StepResult of (64, 20, …) arrays
+    obs, infos = core.reset_worlds(np.flatnonzero(result.ended), rngs)   # new episodes where one ended
+
+Worlds run their own clocks: each has its own step count and time, and a world whose episode ended is
+reset on its own (:meth:`SwarmCore.reset_worlds`) while the others go on.
+
+Order of one step (this makes the scripted shepherding policy, reading only observations, act exactly
+as :class:`~herdsim.controllers.shepherding.ShepherdingController` does from the full state): the
+observation at time t already contains the negotiation step from t to t + dt over the graph at t.
+
+Robustness: ``failures`` work in every world (drawn from each world's generator). The lossy radio
+(``comms``) and noisy sensing (``sensing``) draw from one generator per episode and are available with
+``n_worlds = 1``; with more worlds the core refuses them (``ValueError``).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from herdsim.controllers.base import SwarmState
+from herdsim.controllers.comms import LossyNegotiator
+from herdsim.controllers.graph import NeighbourGraph, line_of_sight, world_metric_graph
+from herdsim.controllers.negotiation import Negotiator
+from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
+from herdsim.controllers.policies import SwarmView
+from herdsim.controllers.sensing import SensingModel
+from herdsim.envs import metrics
+from herdsim.envs.backends import Backend, PointMassBackend
+from herdsim.envs.swarm_env import STATE_PER_DRONE, TIME_LIMIT, SwarmEnvConfig
+from herdsim.envs.tasks import (
+    REWARD_TERMS,
+    TASKS,
+    TERMINATION_CAUSES,
+    Episodes,
+    StepContext,
+    reward_terms,
+    terminations,
+)
+
+MAX_WORLDS = 4096
+"""Most worlds one core steps (memory grows with n_worlds · n)."""
+
+
+def make_backend(config: SwarmEnvConfig, n_worlds: int = 1) -> Backend:
+    """The backend named by ``config.backend`` for ``n_worlds · n_drones`` drones (MuJoCo imported lazily)."""
+    total = n_worlds * config.n_drones
+    if config.backend == "pointmass":
+        return PointMassBackend(total, config.control_dt, config.max_acceleration * config.scale)
+    if n_worlds != 1:
+        raise ValueError(f"n_worlds = {n_worlds} is not available on backend='mujoco' yet: use n_worlds=1")
+    from herdsim.envs.backends import MuJoCoBackend
+
+    return MuJoCoBackend(total, config.control_dt, config.max_acceleration * config.scale,
+                         config.flight, wind=config.wind, vehicles=config.vehicles)
+
+
+def world_rows(worlds: np.ndarray, n: int) -> np.ndarray:
+    """``(k · n,)`` int64 indices of every drone of ``worlds`` ((k,) int) in the world-major layout."""
+    return (np.asarray(worlds, dtype=np.int64)[:, None] * n + np.arange(n)).ravel()
+
+
+def without(graph: NeighbourGraph, alive: np.ndarray) -> NeighbourGraph:
+    """``graph`` with every edge touching a dead drone removed (``alive``: ``(n_nodes,)`` bool)."""
+    keep = alive[graph.i] & alive[graph.j]
+    return graph if keep.all() else graph.subset(np.flatnonzero(keep))
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """One step of the core, batch-first.
+
+    Attributes:
+        obs: ``(n_worlds, n, obs_dim)`` float32 (rows of drones that did not act are zero).
+        reward: ``(n_worlds, n)`` float64, the sum of ``terms``.
+        terms: ``(len(REWARD_TERMS), n_worlds, n)`` float64, the reward terms in :data:`REWARD_TERMS` order.
+        acted: ``(n_worlds, n)`` bool, drones alive at the start of the step (those whose results count).
+        terminated: ``(n_worlds, n)`` bool, drones that terminated in this step (any cause, failures included).
+        causes: termination cause (:data:`TERMINATION_CAUSES`) → ``(n_worlds, n)`` bool.
+        truncated: ``(n_worlds,)`` bool, worlds whose episode reached its time limit (or whose simulation
+            could not go on: ``info["truncation_reason"]``).
+        ended: ``(n_worlds,)`` bool, worlds whose episode is over (truncated, or no drone left): reset them
+            with :meth:`SwarmCore.reset_worlds` before stepping again.
+        info: one dict per world (``metrics`` at the end, or every ``metrics_every`` steps).
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terms: np.ndarray
+    acted: np.ndarray
+    terminated: np.ndarray
+    causes: dict[str, np.ndarray]
+    truncated: np.ndarray
+    ended: np.ndarray
+    info: list[dict[str, Any]]
+
+
+class SwarmCore:
+    """Arrays-in, arrays-out swarm environment of ``n_worlds`` independent worlds (see the module docstring).
+
+    Args:
+        config: the environment configuration (every world has the same).
+        n_worlds: number of worlds B (1 to :data:`MAX_WORLDS`).
+    """
+
+    def __init__(self, config: SwarmEnvConfig, n_worlds: int = 1) -> None:
+        if not isinstance(config, SwarmEnvConfig):
+            raise ValueError(f"config must be a SwarmEnvConfig, got {type(config).__name__}")
+        if isinstance(n_worlds, bool) or not isinstance(n_worlds, (int, np.integer)) or not 1 <= n_worlds <= MAX_WORLDS:
+            raise ValueError(f"n_worlds = {n_worlds!r} is invalid: it must be an integer in [1, {MAX_WORLDS}]")
+        if n_worlds > 1 and (config.comms is not None or config.sensing is not None):
+            raise ValueError("comms and sensing models draw from one generator per episode and need n_worlds=1 "
+                             f"(got n_worlds = {n_worlds}); step such worlds one core each")
+        self.config = config
+        self.n_worlds, self.n = int(n_worlds), config.n_drones
+        self.dt = config.control_dt
+        self.task = TASKS[config.task]()
+        self.max_steps = max(1, round(config.episode_length * config.control_rate_hz))
+        self.layout = ObservationLayout(config.n_sectors)
+        self.backend = make_backend(config, self.n_worlds)
+        low, high = self.backend.action_bounds(config.action_type)
+        if config.action_type == "acceleration":
+            low, high = low / config.scale, high / config.scale
+        self.action_low, self.action_high = low.astype(np.float32), high.astype(np.float32)
+        self.obs_low, self.obs_high = self.layout.bounds()
+        self.negotiator = Negotiator(config.negotiation_params, world_size=self.n)
+        self.sensing: SensingModel | None = None
+        """The episode's sensing model (None: exact sensing; ``n_worlds = 1`` only)."""
+        self.episodes: Episodes | None = None
+        b, m = self.n_worlds, self.n_worlds * self.n
+        self.steps = np.zeros(b, dtype=np.int64)
+        """``(n_worlds,)`` control steps taken in each world's episode."""
+        self.time = np.zeros(b)
+        """``(n_worlds,)`` each world's episode time, s."""
+        self._alive = np.zeros(m, dtype=bool)
+        self._fail_time = np.full(m, np.inf)
+        self._failed = np.zeros(m, dtype=bool)
+        self._positions = np.zeros((m, 3))
+        self._velocities = np.zeros((m, 3))
+        self._herding = np.zeros(m, dtype=bool)
+        self._measured: tuple[np.ndarray, np.ndarray] | None = None
+        self._los: NeighbourGraph | None = None
+        self._obs = np.zeros((b, self.n, self.layout.size), dtype=np.float32)
+        self._ended: list[str | None] = [None] * b
+        self._warned_invalid = False
+        self.context: StepContext | None = None
+        """The last step's arrays (positions, graphs, terminations), for diagnostics and benchmarks."""
+
+    # --- shapes and batch-first views ----------------------------------------------------------------
+
+    @property
+    def act_dim(self) -> int:
+        return int(self.action_low.shape[0])
+
+    @property
+    def obs_dim(self) -> int:
+        return self.layout.size
+
+    @property
+    def state_size(self) -> int:
+        return STATE_PER_DRONE * self.n + 3
+
+    @property
+    def alive(self) -> np.ndarray:
+        """``(n_worlds, n)`` bool, drones still in their episode (a view)."""
+        return self._alive.reshape(self.n_worlds, self.n)
+
+    @property
+    def failed(self) -> np.ndarray:
+        """``(n_worlds, n)`` bool, drones terminated by a failure so far."""
+        return self._failed.reshape(self.n_worlds, self.n)
+
+    @property
+    def fail_time(self) -> np.ndarray:
+        """``(n_worlds, n)`` failure time of each drone in its world's episode, s (inf: never fails)."""
+        return self._fail_time.reshape(self.n_worlds, self.n)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """``(n_worlds, n, 3)`` positions, swarm units."""
+        return self._positions.reshape(self.n_worlds, self.n, 3)
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """``(n_worlds, n, 3)`` velocities, swarm units per s."""
+        return self._velocities.reshape(self.n_worlds, self.n, 3)
+
+    @property
+    def herding(self) -> np.ndarray:
+        """``(n_worlds, n)`` bool role flags ς of the current observation (False for dead drones)."""
+        return self._herding.reshape(self.n_worlds, self.n)
+
+    @property
+    def los(self) -> NeighbourGraph | None:
+        """The current line-of-sight graph over all ``n_worlds · n`` drones (world-major node order)."""
+        return self._los
+
+    @property
+    def ground(self) -> float | None:
+        """Landed height in swarm units, or None where drones start airborne."""
+        g = self.backend.ground
+        return None if g is None else g / self.config.scale
+
+    # --- episodes ------------------------------------------------------------------------------------
+
+    def reset(self, rngs: Sequence[np.random.Generator] | np.random.Generator) -> tuple[np.ndarray, list[dict]]:
+        """New episodes in every world, world w drawn from ``rngs[w]`` (a single generator for one world).
+
+        Returns:
+            ``(obs (n_worlds, n, obs_dim), infos)``, one info dict per world.
+        """
+        if isinstance(rngs, np.random.Generator):
+            rngs = [rngs]
+        self.episodes = None
+        return self.reset_worlds(np.arange(self.n_worlds), rngs)
+
+    def reset_worlds(self, worlds: np.ndarray, rngs: Sequence[np.random.Generator]) -> tuple[np.ndarray, list[dict]]:
+        """New episodes in ``worlds`` ((k,) int, distinct), world ``worlds[i]`` drawn from ``rngs[i]``; the
+        other worlds are left exactly as they are.
+
+        Returns:
+            ``(obs (k, n, obs_dim), infos)`` of the reset worlds.
+        """
+        worlds = np.asarray(worlds, dtype=np.int64).reshape(-1)
+        if len(rngs) != worlds.size:
+            raise ValueError(f"reset_worlds needs one generator per world: {worlds.size} worlds, {len(rngs)} rngs")
+        if worlds.size and (worlds.min() < 0 or worlds.max() >= self.n_worlds or np.unique(worlds).size != worlds.size):
+            raise ValueError(f"worlds must be distinct indices in [0, {self.n_worlds}); got {worlds.tolist()}")
+        c, n = self.config, self.n
+        episodes = []
+        rows = world_rows(worlds, n)
+        starts = np.empty((worlds.size, n, 3))
+        for k, rng in enumerate(rngs):  # the order of draws per generator is that of a one-world reset
+            episode = self.task.episode(rng, n=n, scenario=c.scenario, r_s=c.sensing_range, altitude=c.altitude,
+                                        ground=self.ground)
+            episodes.append(episode)
+            starts[k] = episode.positions
+        self.backend.reset_worlds(rows, starts.reshape(-1, 3) * c.scale, list(rngs))
+        if c.failures is not None:  # a random set of failing drones is drawn from each episode's generator
+            self._fail_time[rows] = np.concatenate([c.failures.schedule(n, rng).failure_times(n) for rng in rngs])
+        full = self.episodes is None
+        self.episodes = Episodes.stack(episodes) if full else self.episodes.replaced(worlds, episodes)
+        self.time[worlds], self.steps[worlds] = 0.0, 0
+        self._alive[rows], self._failed[rows] = True, False
+        for w in worlds:
+            self._ended[w] = None
+        if c.sensing is not None and not c.sensing.ideal:  # exact sensing draws nothing: the same as None
+            self.sensing = SensingModel(c.sensing, rngs[0])
+        self._read_state()
+        xy = self._positions[:, :2]
+        informed = self.episodes.informed.reshape(-1) if self.episodes.reference is not None else None
+        if full:
+            if c.comms is not None:  # a lossy radio draws its packet fates from the episode's generator
+                self.negotiator = LossyNegotiator(c.negotiation_params, c.comms, rngs[0])
+            self.negotiator.reset(xy, informed=informed, reference=self.episodes.reference)
+        else:
+            self.negotiator.reset_rows(rows, xy[rows], None if informed is None else informed[rows])
+            self.negotiator.reference = self.episodes.reference
+        graph = world_metric_graph(self.positions[..., :2], self.alive, c.sensing_range)
+        held = None if full else self._hold_except(rows)
+        if self.negotiator.params.init_time > 0:
+            self._initialise(graph, worlds)
+        obs = self._observe(graph, self._altitude_error())
+        if held is not None:
+            self._restore(held, rows)
+        self._obs[worlds] = obs[worlds]
+        return self._obs[worlds].copy(), [self._world_info(int(w), force=False) for w in worlds]
+
+    def _hold_except(self, rows: np.ndarray) -> tuple:
+        """What a reset of ``rows`` must leave unchanged in the other worlds: estimates, roles, graph."""
+        c = self.negotiator.centre
+        return c.p_hat.copy(), c.v_hat.copy(), c.a_hat.copy(), self._herding.copy(), self._los
+
+    def _restore(self, held: tuple, rows: np.ndarray) -> None:
+        p_hat, v_hat, a_hat, herding, _ = held
+        keep = np.ones(self._alive.size, dtype=bool)
+        keep[rows] = False
+        c = self.negotiator.centre
+        c.p_hat[keep], c.v_hat[keep], c.a_hat[keep] = p_hat[keep], v_hat[keep], a_hat[keep]
+        self._herding[keep] = herding[keep]
+
+    def _initialise(self, graph: NeighbourGraph, worlds: np.ndarray) -> None:
+        """Negotiation-first phase of the reset ``worlds`` (SPEC §2.3 rule 4): negotiate with the drones
+        held until each world's estimates agree within ``init_tolerance`` or ``init_time`` has passed."""
+        params = self.negotiator.params
+        active = np.zeros(self.n_worlds, dtype=bool)
+        active[worlds] = True
+        elapsed = 0.0
+        clocks = np.zeros(self._alive.size)
+        while elapsed < params.init_time - 1e-12 and active.any():
+            c = self.negotiator.centre
+            before = (c.p_hat.copy(), c.v_hat.copy(), c.a_hat.copy())
+            after = self.negotiator.step(graph, clocks, self.dt)
+            hold = ~np.repeat(active, self.n)
+            for now, then in zip((after.p_hat, after.v_hat, after.a_hat), before, strict=True):
+                now[hold] = then[hold]
+            elapsed += self.dt
+            spread = np.ptp(after.p_hat.reshape(self.n_worlds, self.n, -1), axis=1)
+            active &= np.linalg.norm(spread, axis=-1) >= params.init_tolerance
+
+    # --- one control step ----------------------------------------------------------------------------
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every world one control step under ``(n_worlds, n, act_dim)`` actions (clipped to the
+        bounds; rows of dead drones ignored). Bad actions raise ``ValueError`` and change nothing."""
+        if self.episodes is None:
+            raise RuntimeError("SwarmCore.step called before reset()")
+        ended = [w for w, reason in enumerate(self._ended) if reason is not None]
+        if ended:
+            raise RuntimeError(f"the episode of world(s) {ended[:10]} ended ({self._ended[ended[0]]}); "
+                               "reset them first (reset() or reset_worlds())")
+        c, b, n = self.config, self.n_worlds, self.n
+        action = np.clip(self._checked_actions(actions), self.action_low, self.action_high)
+        action[~self._alive] = 0.0
+        if c.action_type == "acceleration":
+            gate = self.task.horizontal_gate(self.positions[..., 2], c.altitude, self.ground).reshape(-1)
+            if not gate.all():
+                action[~gate] = 0.0
+            if c.scale != 1.0:
+                action *= c.scale
+        z_ref = self.task.altitude_reference(self.time, self.episodes, c.altitude).reshape(-1)
+        velocity_before = self._velocities[:, :2]
+        unstable = self.backend.apply(action, c.action_type, z_ref * c.scale)
+        if unstable is not None:
+            return self._truncate(unstable)
+        self.time = self.steps * self.dt + self.dt  # as a one-world step computes it, bit for bit
+        self.steps += 1
+        self._read_state()
+        xy = self._positions[:, :2]
+        acted = self._alive.copy()
+        graph = world_metric_graph(self.positions[..., :2], acted.reshape(b, n), c.sensing_range)
+        node_time = np.repeat(self.time, n)
+        failing = acted & (self._fail_time <= node_time + 1e-9) if c.failures is not None else None
+        causes = terminations(xy, self._positions[:, 2], self.backend.crashed(), acted, graph, c.termination,
+                              failing)
+        terminated = np.logical_or.reduce([causes[cause] for cause in TERMINATION_CAUSES])
+        if terminated.any():
+            self._alive &= ~terminated
+            self._failed |= causes["failure"]
+            self.backend.freeze(terminated)  # point mass: at rest; MuJoCo: motors cut, the drone falls
+            graph = without(graph, self._alive)  # the others negotiate on among themselves
+        altitude_error = self._altitude_error()
+        obs = self._observe(graph, altitude_error)
+        alive = self.alive
+        shape = (b, n)
+        target = self.task.target(self.time, self.episodes, self.positions[..., :2], alive)
+        velocities = self.velocities[..., :2]
+        ctx = StepContext(
+            positions=self.positions[..., :2], velocities=velocities,
+            acceleration=(velocities - velocity_before.reshape(b, n, 2)) / self.dt,
+            altitude_error=altitude_error.reshape(shape), graph=graph, los=self._los, acted=acted.reshape(shape),
+            alive=alive, terminated=(terminated & ~causes["failure"]).reshape(shape),  # a failure: no penalty
+            target=target, max_acceleration=c.max_acceleration,
+        )
+        self.context = ctx
+        terms = reward_terms(ctx, c.rewards, c.sensing_range)
+        truncated = self.steps >= self.max_steps
+        over = truncated | ~alive.any(axis=1)
+        self._obs = obs
+        info = [self._world_info(w, force=bool(over[w])) for w in range(b)]
+        for w in np.flatnonzero(over):
+            self._ended[w] = TIME_LIMIT if truncated[w] else "no_drone_left"
+            if truncated[w]:
+                info[w]["truncation_reason"] = TIME_LIMIT
+        return StepResult(obs, terms.sum(axis=0), terms, acted.reshape(shape), terminated.reshape(shape),
+                          {k: v.reshape(shape) for k, v in causes.items()}, truncated, over, info)
+
+    def _checked_actions(self, actions: object) -> np.ndarray:
+        """``(n_worlds · n, act_dim)`` float copy of ``actions``; ``ValueError`` naming the problem."""
+        b, n, k = self.n_worlds, self.n, self.act_dim
+        shape = (b, n, k) if b > 1 else (n, k)
+        try:
+            arr = np.asarray(actions)
+        except ValueError as err:  # ragged nested sequences
+            raise ValueError(f"actions are not a numeric {shape} array: {err}") from None
+        if arr.dtype.kind not in "iuf":
+            raise ValueError(f"actions must hold real numbers (int or float), got dtype {arr.dtype}")
+        if arr.shape not in ((b, n, k), shape):
+            raise ValueError(f"actions must have shape {(b, n, k)}; got {arr.shape}")
+        action = arr.reshape(b * n, k).astype(float)
+        bad = self._alive & ~np.isfinite(action).all(axis=1)
+        if bad.any():
+            names = [self._drone_name(i) for i in np.flatnonzero(bad)[:10]]
+            if self.config.invalid_actions == "raise":
+                raise ValueError(f"actions contain NaN or inf for {names}; nothing was changed "
+                                 "(invalid_actions='clip' replaces them instead)")
+            if not self._warned_invalid:
+                self._warned_invalid = True
+                warnings.warn(f"actions contain NaN or inf (first for {names}): NaN is replaced by 0 and inf by "
+                              "the action bound (invalid_actions='clip'; warned once)", RuntimeWarning,
+                              stacklevel=4)
+            action = np.nan_to_num(action, nan=0.0)
+        return action
+
+    def _drone_name(self, node: int) -> str:
+        w, i = divmod(int(node), self.n)
+        return f"drone_{i}" if self.n_worlds == 1 else f"world {w} drone_{i}"
+
+    def _truncate(self, reason: str) -> StepResult:
+        """End every world's episode without a step (the backend could not advance): last observation,
+        zero reward (the backend restored the state before the step)."""
+        b, n = self.n_worlds, self.n
+        zeros = np.zeros((b, n))
+        none = np.zeros((b, n), dtype=bool)
+        info = [self._world_info(w, force=True) for w in range(b)]
+        for w in range(b):
+            self._ended[w] = reason
+            info[w]["truncation_reason"] = reason
+        everything = np.ones(b, dtype=bool)
+        return StepResult(self._obs, zeros, np.zeros((len(REWARD_TERMS), b, n)), self.alive.copy(), none,
+                          {cause: none.copy() for cause in TERMINATION_CAUSES}, everything, everything, info)
+
+    # --- internals -----------------------------------------------------------------------------------
+
+    def _read_state(self) -> None:
+        scale = self.config.scale  # the backend returns new arrays: scaled in place
+        self._positions, self._velocities = self.backend.positions(), self.backend.velocities()
+        if scale != 1.0:
+            self._positions /= scale
+            self._velocities /= scale
+
+    def _altitude_error(self) -> np.ndarray:
+        """``(n_worlds · n,)`` z − z_ref."""
+        z_ref = self.task.altitude_reference(self.time, self.episodes, self.config.altitude)
+        return self._positions[:, 2] - z_ref.reshape(-1)
+
+    def _observe(self, graph: NeighbourGraph, altitude_error: np.ndarray) -> np.ndarray:
+        """Negotiate over ``graph`` from t to t + dt, find roles, build ``(n_worlds, n, obs_dim)`` observations."""
+        centre = self.negotiator.step(graph, np.repeat(self.time, self.n), self.dt)
+        self._los, herding = line_of_sight(graph, self.config.n_sectors)  # the true one scores the step
+        if self.sensing is not None:
+            obs = self._sensed_observations(graph, centre, altitude_error)
+        else:
+            self._herding = herding & self._alive
+            obs = build_observations(self.layout, self._velocities, altitude_error, centre, self._positions[:, :2],
+                                     self._los, self._herding, self._alive)
+        return obs.reshape(self.n_worlds, self.n, -1)
+
+    def _sensed_observations(self, graph: NeighbourGraph, centre: Any, altitude_error: np.ndarray) -> np.ndarray:
+        """Observations from measurements (``SensingModel``, one world): the sensed graph gives the
+        line-of-sight sectors and roles, noisy own position and velocity the centre offsets, and the sector
+        velocities are measured relative velocities (as ``ShepherdingController`` with sensing)."""
+        m, alive, true_v = self.config.n_sectors, self._alive, self._velocities[:, :2]
+        seen = self.sensing.perceive(SwarmState(self._positions[:, :2], true_v, float(self.time[0])), graph, 0.0)
+        los, herding = line_of_sight(seen.graph, m)
+        self._herding = herding & alive
+        self._measured = (seen.positions, seen.velocities)
+        velocities = self._velocities.copy()
+        velocities[:, :2] = seen.velocities
+        relative = self.sensing.relative_velocities(los, true_v)  # v_j − v_i plus the measurement noise
+        return build_observations(self.layout, velocities, altitude_error, centre, seen.positions, los,
+                                  self._herding, alive, measured_relative=relative)
+
+    def _world_info(self, world: int, force: bool) -> dict[str, Any]:
+        every = self.config.metrics_every
+        if not (force or (every and self.steps[world] % every == 0)) or self.alive[world].sum() < 2:
+            return {}
+        return {"metrics": self.metrics(world)}
+
+    # --- read-outs -----------------------------------------------------------------------------------
+
+    def metrics(self, world: int = 0) -> dict[str, float]:
+        """``metrics.snapshot`` of the live drones of ``world`` now; undefined (NaN) entries are left out."""
+        live = self.alive[world]
+        episode = self.episodes.worlds[world]
+        positions, velocities = self.positions[world, :, :2], self.velocities[world, :, :2]
+        p_ref, v_ref = self.task.target(float(self.time[world]), episode, positions, live)
+        if episode.reference is None:
+            p_ref = episode.centroid
+        centre = self.negotiator.centre
+        rows = slice(world * self.n, (world + 1) * self.n)
+        snap = metrics.snapshot(
+            positions[live], velocities[live], self.config.sensing_range, herding=self.herding[world][live],
+            p_hat=centre.p_hat[rows][live], v_hat=centre.v_hat[rows][live], p_ref=p_ref, v_ref=v_ref,
+        )
+        snap["alive"] = float(live.sum())
+        if self.config.failures is not None:
+            snap["failed"] = float(self.failed[world].sum())
+        return {k: v for k, v in snap.items() if math.isfinite(v)}
+
+    def state(self) -> np.ndarray:
+        """Global state of every world for centralised critics, ``(n_worlds, state_size)`` float32.
+
+        Per drone (:data:`~herdsim.envs.swarm_env.STATE_PER_DRONE` entries, zero for lost drones): p − c (2),
+        v (3), z − z_ref (1), p̂ − p (2), v̂ − v (2), alive (1); then the target velocity v_c (2) and the
+        elapsed fraction of the episode (1). c, v_c: the task's target centre (aggregate: the live centroid).
+        """
+        b, n = self.n_worlds, self.n
+        p_c, v_c = self.task.target(self.time, self.episodes, self.positions[..., :2], self.alive)
+        centre = self.negotiator.centre
+        xy, v = self.positions[..., :2], self.velocities
+        per_drone = np.concatenate([
+            xy - p_c[:, None, :], v, self._altitude_error().reshape(b, n, 1),
+            centre.p_hat.reshape(b, n, 2) - xy, centre.v_hat.reshape(b, n, 2) - v[..., :2],
+            self.alive[..., None],
+        ], axis=-1)
+        per_drone[~self.alive] = 0.0
+        tail = np.column_stack([v_c, np.minimum(1.0, self.steps / self.max_steps)])
+        out = np.concatenate([per_drone.reshape(b, -1), tail], axis=1).astype(np.float32)
+        return np.clip(out, -OBS_LIMIT, OBS_LIMIT, out=out)
+
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` float32 ``(state_size,)`` bounds of one world's :meth:`state`."""
+        low = np.full(self.state_size, -OBS_LIMIT, dtype=np.float32)
+        high = np.full(self.state_size, OBS_LIMIT, dtype=np.float32)
+        low[STATE_PER_DRONE - 1:-3:STATE_PER_DRONE] = 0.0  # alive flags
+        high[STATE_PER_DRONE - 1:-3:STATE_PER_DRONE] = 1.0
+        low[-1], high[-1] = 0.0, 1.0
+        return low, high
+
+    def view(self, world: int = 0, measured: bool = False) -> SwarmView:
+        """The full state of ``world``, for scripted policies that need more than the local observation.
+
+        Args:
+            world: which world.
+            measured: with ``sensing``, give each drone's own measured position and velocity (those of
+                the current observation) instead of the true ones.
+        """
+        positions, velocities = self.positions[world, :, :2], self.velocities[world, :, :2]
+        if measured and self._measured is not None:
+            positions, velocities = self._measured
+        episode = self.episodes.worlds[world]
+        return SwarmView(
+            positions=positions.copy(), velocities=velocities.copy(), alive=self.alive[world].copy(),
+            time=float(self.time[world]), dt=self.dt, informed=episode.informed, reference=episode.reference,
+        )
+
+    def render(self, world: int = 0) -> np.ndarray:
+        """``(height, width, 3)`` uint8 frame of ``world`` (MuJoCo: the renderer of ``herdsim fly``)."""
+        width, height = self.config.render_size
+        target = None
+        if self.episodes is not None:
+            episode = self.episodes.worlds[world]
+            target = self.task.target(float(self.time[world]), episode, self.positions[world, :, :2],
+                                      self.alive[world])[0] * self.config.scale
+        rows = slice(world * self.n, (world + 1) * self.n)
+        return self.backend.render(width, height, self._herding[rows], target, rows=rows)
+
+    def close(self) -> None:
+        self.backend.close()
+
+
+__all__ = ["MAX_WORLDS", "StepResult", "SwarmCore", "make_backend", "without", "world_rows"]
