@@ -3,7 +3,6 @@ drone failures that terminate agents with cause "failure", and failed MuJoCo dro
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import warnings
 
@@ -17,9 +16,6 @@ from herdsim.envs.faults import FailureSchedule, RandomFailures
 from herdsim.envs.pettingzoo_env import parallel_env
 from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig
 from herdsim.envs.tasks import TERMINATION_CAUSES, TerminationParams
-
-needs_mujoco = pytest.mark.skipif(importlib.util.find_spec("herdsim.envs.quadrotor") is None,
-                                  reason="envs/quadrotor.py missing")
 
 NOISE = SensingParams(position_noise=0.2, velocity_noise=0.2, self_position_noise=0.3, self_velocity_noise=0.4)
 
@@ -258,7 +254,6 @@ def test_termination_causes_are_exclusive_for_failures():
 # MuJoCo: a failed drone falls
 
 
-@needs_mujoco
 def test_failed_mujoco_drone_falls_while_the_others_hover():
     penv = parallel_env(backend="mujoco", n_drones=3, failures=FailureSchedule.at(0.2, [0]), episode_seconds=1.2)
     penv.reset(seed=0)

@@ -28,12 +28,7 @@ from herdsim.envs.tasks import REWARD_TERMS, TASKS, TerminationParams
 SOURCE_DIRS = tuple(Path(m.__file__).resolve().parent for m in (herdsim.envs, herdsim.controllers))
 """Where herdsim's own code lives (not any path that happens to contain 'herdsim', such as a checkout's .venv)."""
 
-HAS_MUJOCO_BACKEND = importlib.util.find_spec("herdsim.envs.quadrotor") is not None
-BACKENDS = [
-    "pointmass",
-    pytest.param("mujoco", marks=pytest.mark.skipif(not HAS_MUJOCO_BACKEND,
-                                                    reason="envs/quadrotor.py missing")),
-]
+BACKENDS = ["pointmass", "mujoco"]  # no skip: a missing or renamed MuJoCo backend must fail here
 # small, short episodes: the checkers then also cover truncation and the reset after it
 SMALL = {"pointmass": {"n_drones": 8, "episode_seconds": 3.0},
          "mujoco": {"n_drones": 4, "episode_seconds": 0.6}}
@@ -299,10 +294,6 @@ def test_config_object_and_overrides():
 
 
 # --- MuJoCo backend ------------------------------------------------------------------------------------
-needs_mujoco = pytest.mark.skipif(not HAS_MUJOCO_BACKEND, reason="envs/quadrotor.py missing")
-
-
-@needs_mujoco
 def test_mujoco_rotor_thrust_crash_removes_the_drone_for_good():
     """drone_0's rotors stop: it falls 20 m, crashes, leaves ``agents``; hovering drones stay."""
     penv = parallel_env(backend="mujoco", n_drones=4, action_type="rotor_thrust", episode_seconds=10.0)
@@ -326,7 +317,6 @@ def test_mujoco_rotor_thrust_crash_removes_the_drone_for_good():
     assert np.abs(penv.core.backend.positions()[1:, 2] - 20.0).max() < 0.5
 
 
-@needs_mujoco
 def test_mujoco_acceleration_action_flies_through_the_converter():
     """A constant +x command of 1 m/s² for 2 s gives vx ≈ 2 m/s at constant altitude."""
     penv = parallel_env(backend="mujoco", n_drones=4, termination=TerminationParams(collision_distance=0.0))
@@ -338,7 +328,6 @@ def test_mujoco_acceleration_action_flies_through_the_converter():
     assert np.abs(penv.core.backend.positions()[:, 2] - 20.0).max() < 0.3
 
 
-@needs_mujoco
 def test_mujoco_attitude_action_level_hover_holds_altitude():
     penv = parallel_env(backend="mujoco", n_drones=4, action_type="attitude")
     penv.reset(seed=2)
@@ -351,7 +340,6 @@ def test_mujoco_attitude_action_level_hover_holds_altitude():
     assert all(abs(layout.get(o, "altitude_error")[0]) < 0.05 for o in obs.values())
 
 
-@needs_mujoco
 def test_mujoco_mission_takes_off_and_climbs():
     penv = parallel_env(backend="mujoco", n_drones=6, task="mission")
     obs, _ = penv.reset(seed=0)
@@ -367,7 +355,6 @@ def test_mujoco_mission_takes_off_and_climbs():
     assert np.abs(penv.core.backend.positions()[:, 2] - 20.0).max() < 0.5
 
 
-@needs_mujoco
 def test_same_observation_layout_on_both_backends():
     point, quad = parallel_env(n_drones=5), parallel_env(backend="mujoco", n_drones=5)
     assert point.observation_space("drone_0") == quad.observation_space("drone_0")

@@ -3,8 +3,6 @@ local observation, must act exactly as the ShepherdingController does from the f
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 
@@ -83,8 +81,7 @@ def test_build_observations_matches_a_per_drone_loop(rng):
 
 @pytest.mark.parametrize(("backend", "task", "n", "steps"), [
     ("pointmass", "aggregate", 20, 200), ("pointmass", "track", 20, 200),
-    pytest.param("mujoco", "track", 8, 100, marks=pytest.mark.skipif(
-        importlib.util.find_spec("herdsim.envs.quadrotor") is None, reason="envs/quadrotor.py missing")),
+    ("mujoco", "track", 8, 100),
 ])
 def test_shepherding_policy_from_observations_equals_the_controller(backend, task, n, steps):
     config = SwarmEnvConfig(backend=backend, n_drones=n, task=task)

@@ -138,8 +138,7 @@ def test_team_episode_ends_for_everyone_on_a_loss_and_adds_the_alive_bonus():
 
 def test_shipped_checkpoint_keeps_twenty_drones_together():
     path = shipped_path("ppo")
-    if not path.exists():
-        pytest.skip("no shipped checkpoint yet (herdsim train writes it)")
+    assert path.exists(), f"the shipped checkpoint {path} is missing (herdsim train writes it; it ships in assets/)"
     assert path.stat().st_size < 3_000_000
     meta = json.loads(path.with_suffix(".json").read_text())
     for key in ("command", "seed", "wall_s", "hardware", "agent_steps", "evaluation"):
