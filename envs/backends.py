@@ -242,6 +242,13 @@ class MuJoCoBackend:
         self._frozen = np.zeros(self.n, dtype=bool)
         self._airborne = np.full(self.n, airborne)
 
+    def reset_worlds(self, rows: np.ndarray, positions: np.ndarray, rngs: list[np.random.Generator]) -> None:
+        """Start the drones ``rows`` (all of them: one world per MuJoCo model for now) at ``(n, 3)``
+        positions, drawing the vehicles and the wind from ``rngs[0]``."""
+        if len(rngs) != 1 or np.asarray(rows).size != self.n:
+            raise ValueError("the MuJoCo backend resets its one world as a whole (n_worlds = 1)")
+        self.reset(positions, rngs[0])
+
     def positions(self) -> np.ndarray:
         return self.swarm.positions()
 

@@ -3,7 +3,7 @@
 A grid is policies × tasks × scenarios × swarm sizes × seeds × backends, times the robustness sweeps
 (:data:`SWEEPS`: the radio's packet loss, delay and bandwidth, the sensing noise and blind sector, the
 fraction of drones failing, and on MuJoCo the wind gusts and the vehicles' spread); each cell runs one
-episode of the env core (:class:`~herdsim.envs.swarm_env.SwarmCore`) under one policy with the batched
+episode of the env core (:class:`~herdsim.envs.core.SingleWorldCore`) under one policy with the batched
 policy call shape (scripted and learned alike) and yields one flat row: the swarm metrics at the episode's
 end, the settle time, the tracking error, the collisions, the return and the wall time.
 
@@ -14,11 +14,16 @@ end, the settle time, the tracking error, the collisions, the return and the wal
     board = leaderboard(report.rows, grid)                # means with 95 % t-intervals over seeds
     print(leaderboard_markdown(board))
 
-Rows are appended to ``results.csv`` (flushed per row) as cells finish, and ``results.json`` (the
-options and every row) is rewritten atomically after each; rerunning the same grid into the same folder
-skips the cells already there, so a killed run loses at most the cells in flight. Results made under
-other episode options are refused rather than mixed; a ``results.csv`` from before a sweep axis existed
-is upgraded in place (its cells had the axis at 0, and keep their keys).
+Rows are appended to ``results.csv`` (flushed per row) as cells finish; ``results.json`` (the options,
+the grid and the rows) is written atomically when the run starts and when it ends (``results.csv`` is
+the record of every finished cell). Rerunning the same grid into the same folder skips the cells already
+there, so a killed run loses at most the cells in flight. Results made under other episode options are
+refused rather than mixed, a damaged result file is reported with its name and line, and a folder without
+result rows counts as empty; a ``results.csv`` from before a sweep axis existed is upgraded in place (its
+cells had the axis at 0, and keep their keys).
+
+A grid holds at most :data:`MAX_CELLS` cells (checked before anything is expanded or written). Pool
+workers ignore Ctrl-C (the parent stops them) and exit on their own when the parent process dies.
 
 Policies by name (:func:`make_policy`): the scripted ``shepherding``, ``olfati``, ``earlier_law``,
 ``random`` (uniform in the action box), ``idle`` (zero acceleration: the do-nothing floor), the shipped
@@ -29,9 +34,15 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
+import io
 import itertools
+import json
 import math
 import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -48,11 +59,12 @@ from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView
 from herdsim.controllers.sensing import SensingParams
 from herdsim.envs import metrics
+from herdsim.envs.core import SingleWorldCore
 from herdsim.envs.disturbances import VehicleRandomization, WindConfig
 from herdsim.envs.faults import RandomFailures
-from herdsim.envs.io import ensure_writable_dir, write_json
+from herdsim.envs.io import MissingDependencyError, UserInputError, ensure_writable_dir, write_json
 from herdsim.envs.scenarios import SCENARIOS
-from herdsim.envs.swarm_env import BACKENDS, SwarmCore, SwarmEnvConfig
+from herdsim.envs.swarm_env import BACKENDS, SwarmEnvConfig
 from herdsim.envs.tasks import TASKS
 
 BASE_POLICIES = (*SCRIPTED_POLICIES, "random", "idle", "ppo")
@@ -114,6 +126,14 @@ LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "bandwidth": 0.0, "noise": 0.0,
 
 FORMAT = "herdsim-bench/2"
 
+MAX_CELLS = 100_000
+"""Most cells a grid may hold (a larger one is refused before its cells are expanded: split it into
+several runs into the same folder, e.g. seed ranges one after the other)."""
+
+HOLD_AFTER_ENV = "HERDSIM_BENCH_HOLD_AFTER"
+"""Test hook: with this variable set to N, :func:`run_grid` stops (sleeps until killed) once it has
+stored N new rows, so a test can kill it after a known row."""
+
 
 # ------------------------------------------------------------------------------------------------
 # the grid
@@ -137,6 +157,10 @@ class EpisodeOptions:
 
     def __post_init__(self) -> None:
         owner = "EpisodeOptions"
+        for f in fields(self):
+            if isinstance(getattr(self, f.name), bool):
+                raise ValueError(f"{owner}.{f.name} = {getattr(self, f.name)!r} is invalid: give a number, "
+                                 "not a boolean")
         if self.episode_seconds is not None:
             check_range(owner, "episode_seconds", self.episode_seconds, 0.0, low_open=True)
         if self.failure_time is not None:
@@ -166,7 +190,7 @@ class Cell:
     noise: float = 0.0
     """Sensing noise σ on every measurement: neighbour offsets and own positions (m), relative and own
     velocities (m/s), swarm units (0: exact sensing). Observation-based policies see all of it; state-based
-    ones (olfati, earlier_law) the drones' measured own states (``SwarmCore.view(measured=True)``)."""
+    ones (olfati, earlier_law) the drones' measured own states (``SingleWorldCore.view(measured=True)``)."""
     failure: float = 0.0
     """Fraction of the drones that fail (motors out) at ``EpisodeOptions.failure_time`` (0: none)."""
     blind: float = 0.0
@@ -254,11 +278,27 @@ class Grid:
 
     def __post_init__(self) -> None:
         owner = "Grid"
-        for name in ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", *(s.grid for s in SWEEPS)):
-            value = tuple(dict.fromkeys(getattr(self, name)))  # de-duplicated, order kept
+        names = ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", *(s.grid for s in SWEEPS))
+        count = 1
+        for name in names:  # the size first: a huge axis (seeds=range(10**9)) is refused before it is expanded
+            value = getattr(self, name)
+            if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
+                raise ValueError(f"{owner}.{name} = {value!r} is invalid: give a sequence of values")
+            size = len(value) if hasattr(value, "__len__") else None
+            if size is not None:
+                count *= max(size, 1)
+                _check_cell_count(owner, count, name)
+        for name in names:
+            value = tuple(itertools.islice(getattr(self, name), MAX_CELLS + 1))
+            if len(value) > MAX_CELLS:
+                _check_cell_count(owner, len(value), name)
+            for item in value:
+                _check_entry_type(owner, name, item)
+            value = tuple(dict.fromkeys(value))  # de-duplicated, order kept
             if not value:
                 raise ValueError(f"{owner}.{name} is empty: give at least one value")
             object.__setattr__(self, name, value)
+        _check_cell_count(owner, self.n_cells, "the grid")
         for policy in self.policies:
             check_policy_name(policy)
         for task in self.tasks:
@@ -290,6 +330,12 @@ class Grid:
                                  "quadrotors' bodies, the point-mass backend has none")
         if not isinstance(self.options, EpisodeOptions):
             raise ValueError(f"{owner}.options must be an EpisodeOptions, got {type(self.options).__name__}")
+
+    @property
+    def n_cells(self) -> int:
+        """How many cells the grid has (without expanding them)."""
+        return math.prod(len(getattr(self, name)) for name in (
+            "policies", "tasks", "scenarios", "sizes", "seeds", "backends", *(s.grid for s in SWEEPS)))
 
     def cells(self) -> list[Cell]:
         """Every cell, seeds innermost (a partial run covers whole groups early)."""
@@ -323,7 +369,13 @@ class Grid:
             if values.get(name) is None:
                 continue
             value = values[name]
+            if isinstance(value, Mapping) or not isinstance(value, (str, int, float, list, tuple)):
+                raise ValueError(f"{name} = {value!r} is invalid: give a value or a list of values")
             items = [value] if isinstance(value, (str, int, float)) else list(value)
+            for item in items:
+                if isinstance(item, (Mapping, list, tuple)):
+                    raise ValueError(f"{name} holds {item!r}: give plain values (numbers or names), not tables "
+                                     "or lists")
             if name == "seeds":
                 items = parse_seeds(items)
             elif name == "scenarios":
@@ -334,20 +386,55 @@ class Grid:
 
 
 def parse_seeds(items: Iterable[int | str]) -> list[int]:
-    """Seeds from ints and ``"a-b"`` inclusive ranges: ``[0, "3-5"] -> [0, 3, 4, 5]``."""
+    """Seeds from ints and ``"a-b"`` inclusive ranges: ``[0, "3-5"] -> [0, 3, 4, 5]``.
+
+    Raises:
+        ValueError: an entry that is not a whole number >= 0 or a range, or more than :data:`MAX_CELLS`
+            seeds in all (checked before a range is expanded).
+    """
     seeds: list[int] = []
     for item in items:
-        if isinstance(item, str) and "-" in item.strip("-"):
+        if isinstance(item, str) and "-" in item.strip().strip("-"):
             low, high = item.split("-", 1)
             if not (low.strip().isdigit() and high.strip().isdigit()) or int(high) < int(low):
-                raise ValueError(f"seed range {item!r} is invalid: write it as 'first-last', e.g. '0-19'")
+                raise ValueError(f"seeds: range {item!r} is invalid: write it as 'first-last', e.g. '0-19'")
+            _check_cell_count("Grid", len(seeds) + int(high) - int(low) + 1, "seeds")
             seeds.extend(range(int(low), int(high) + 1))
-        else:
-            try:
-                seeds.append(int(item))
-            except ValueError as err:
-                raise ValueError(f"seed {item!r} is invalid: give integers or 'first-last' ranges") from err
+            continue
+        whole = (isinstance(item, (int, np.integer)) and not isinstance(item, bool)) or (
+            isinstance(item, str) and item.strip().isdigit())
+        number = int(item) if whole else None
+        if number is None or number < 0:
+            raise ValueError(f"seeds: {item!r} is invalid: give whole numbers >= 0 or 'first-last' ranges, "
+                             "e.g. [0, 1] or '0-19'")
+        seeds.append(number)
+        _check_cell_count("Grid", len(seeds), "seeds")
     return seeds
+
+
+def _check_cell_count(owner: str, count: int, name: str) -> None:
+    if count > MAX_CELLS:
+        raise ValueError(f"{owner}: {name} would make a grid of more than {MAX_CELLS} cells (the limit, "
+                         "herdsim.envs.bench.MAX_CELLS): split it into several runs, e.g. fewer --seeds at a "
+                         "time into the same --out")
+
+
+_TEXT_FIELDS = ("policies", "tasks", "scenarios", "backends")
+
+
+def _check_entry_type(owner: str, name: str, item: object) -> None:
+    """``ValueError`` naming ``owner.name`` if ``item`` has the wrong type for that grid field."""
+    if name in _TEXT_FIELDS:
+        ok = isinstance(item, str) or (item is None and name == "scenarios")
+        kind = "names (strings)"
+    elif name in ("sizes", "seeds"):
+        ok = isinstance(item, (int, np.integer)) and not isinstance(item, bool)
+        kind = "integers"
+    else:
+        ok = isinstance(item, (int, float, np.integer, np.floating)) and not isinstance(item, bool)
+        kind = "numbers"
+    if not ok:
+        raise ValueError(f"{owner}.{name} holds {item!r}: every entry must be one of {kind}")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -371,6 +458,8 @@ class IdlePolicy:
 
 def check_policy_name(name: str) -> None:
     """``ValueError`` unless ``name`` is a known policy or ``learned:<existing file>``."""
+    if not isinstance(name, str):
+        raise ValueError(f"policy {name!r} is invalid: give a policy name (a string)")
     if name.startswith(LEARNED_PREFIX):
         path = Path(name[len(LEARNED_PREFIX):])
         if not path.is_file():
@@ -391,11 +480,11 @@ def _learned(name: str):
     try:
         from herdsim.controllers import learned
     except ImportError as err:
-        raise ModuleNotFoundError(f"policy {name!r} needs torch: pip install 'herdsim[rl]'") from err
+        raise MissingDependencyError(f"policy {name!r} needs torch: pip install 'herdsim[rl]'") from err
     return learned
 
 
-def make_policy(name: str, core: SwarmCore, seed: int) -> Policy:
+def make_policy(name: str, core: SingleWorldCore, seed: int) -> Policy:
     """A fresh policy by name for an episode of ``core``.
 
     Args:
@@ -446,7 +535,7 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
         video_fps: frames per simulated second of the video.
     """
     start = time.perf_counter()
-    core = SwarmCore(cell.config(options))
+    core = SingleWorldCore(cell.config(options))
     try:
         obs, _ = core.reset(np.random.default_rng(cell.seed))
         policy = make_policy(cell.policy, core, cell.seed)
@@ -513,7 +602,7 @@ def _closest(positions: np.ndarray, alive: np.ndarray) -> float:
     return metrics.min_pairwise_distance(live) if live.shape[0] >= 2 else math.inf
 
 
-def _sample(core: SwarmCore) -> tuple[float, float, float]:
+def _sample(core: SingleWorldCore) -> tuple[float, float, float]:
     """``(time, M2, tracking error)`` of the live drones now (NaN where undefined)."""
     view = core.view()
     live = view.positions[view.alive]
@@ -531,7 +620,13 @@ def _sample(core: SwarmCore) -> tuple[float, float, float]:
 
 
 class ResultStore:
-    """Append-only ``results.csv`` (one flushed row per cell) plus an atomically rewritten ``results.json``.
+    """Append-only ``results.csv`` (one flushed row per cell) plus ``results.json`` (options, grid and rows),
+    written atomically when the store opens and when it closes.
+
+    Everything already in the folder is read and checked before anything is written: a folder whose
+    ``results.csv`` holds no result row (absent, empty, only a header, or a row cut off by a kill) counts
+    as empty, whatever its ``results.json`` says; otherwise the rows must parse and ``results.json`` must
+    say they were made with the grid's episode options.
 
     Args:
         folder: output folder (created if needed).
@@ -540,7 +635,9 @@ class ResultStore:
         force: discard existing results instead of resuming.
 
     Raises:
-        ValueError: existing results were made under other episode options, or the CSV has other columns.
+        UserInputError: existing results were made under other episode options, their ``results.json``
+            is missing or damaged, or ``results.csv`` has other columns or a damaged line; the message
+            names the file (and line) and how to go on. The files are left as they were.
     """
 
     def __init__(self, folder: str | os.PathLike, grid: Grid, meta: Mapping[str, Any] | None = None,
@@ -548,52 +645,86 @@ class ResultStore:
         self.folder = ensure_writable_dir(folder)
         self.csv_path, self.json_path = self.folder / "results.csv", self.folder / "results.json"
         self.grid, self.meta = grid, dict(meta or {})
+        self._fh: io.TextIOWrapper | None = None
         if force:
             for path in (self.csv_path, self.json_path):
                 path.unlink(missing_ok=True)
-        self._check_options()
-        self.rows = self._read_rows()
+        rows, columns, cut = self._read_rows()  # checks, changes nothing
+        if rows:
+            self._check_options(len(rows))
+        self.rows = rows
+        if not rows:  # nothing stored: start afresh (a header-only file of an earlier failed run included)
+            self._rewrite([])
+        elif columns != ROW_FIELDS:  # an older format: upgraded in place
+            self._rewrite(rows)
+        elif cut is not None:  # a row cut off by a kill: dropped, its cell reruns
+            with open(self.csv_path, "r+b") as fh:
+                fh.truncate(cut)
         self._fh = open(self.csv_path, "a", newline="")  # noqa: SIM115 (closed in close())
         self._writer = csv.DictWriter(self._fh, fieldnames=ROW_FIELDS)
-        if not self.rows and self._fh.tell() == 0:
-            self._writer.writeheader()
-            self._fh.flush()
         self._write_json()
 
-    def _check_options(self) -> None:
-        if not self.csv_path.exists():
-            return
-        import json
+    def _damaged(self, path: os.PathLike, problem: str, fix: str) -> UserInputError:
+        return UserInputError(f"{str(path)!r} {problem}: {fix}, choose another --out, or pass --force to "
+                              "discard the results there")
 
-        stored = json.loads(self.json_path.read_text()).get("options") if self.json_path.exists() else None
-        if isinstance(stored, dict):  # options added since were at their defaults
-            stored = {**asdict(EpisodeOptions()), **stored}
+    def _check_options(self, count: int) -> None:
+        if not self.json_path.exists():
+            raise self._damaged(self.json_path, f"is missing, but it records the episode options of the {count} "
+                                "results in results.csv", "restore it")
+        try:
+            stored = json.loads(self.json_path.read_text())
+            options = stored["options"]
+            if not isinstance(options, dict):
+                raise TypeError("options is not a table")
+        except (ValueError, KeyError, TypeError) as err:  # JSONDecodeError, UnicodeDecodeError
+            raise self._damaged(self.json_path, f"is damaged ({' '.join(str(err).split())})", "restore it") from None
+        stored = {**asdict(EpisodeOptions()), **options}  # options added since were at their defaults
         wanted = asdict(self.grid.options)
         if stored != wanted:
-            raise ValueError(f"the results in {str(self.folder)!r} were made with episode options {stored}, "
-                             f"not {wanted}: choose another --out, or pass --force to discard them")
+            raise UserInputError(f"the results in {str(self.folder)!r} were made with episode options {stored}, "
+                                 f"not {wanted}: choose another --out, or pass --force to discard them")
 
-    def _read_rows(self) -> list[dict[str, Any]]:
-        """Rows already stored; a partly written last line (a killed run) is cut off and rerun. A file
-        lacking only columns of :data:`LEGACY_DEFAULTS` (an older format) is rewritten with them."""
+    def _read_rows(self) -> tuple[list[dict[str, Any]], tuple[str, ...], int | None]:
+        """The rows stored, the file's columns, and where to cut a partly written last line (a killed run;
+        None if there is none). A file lacking only columns of :data:`LEGACY_DEFAULTS` (an older format)
+        reads with their values. Nothing is changed on disk."""
         if not self.csv_path.exists():
-            return []
+            return [], ROW_FIELDS, None
         data = self.csv_path.read_bytes()
+        cut = None
         if data and not data.endswith(b"\n"):
-            with open(self.csv_path, "r+b") as fh:
-                fh.truncate(data.rfind(b"\n") + 1)
-        with open(self.csv_path, newline="") as fh:
-            reader = csv.DictReader(fh)
-            columns = tuple(reader.fieldnames or ROW_FIELDS)
+            cut = data.rfind(b"\n") + 1
+            data = data[:cut]
+        fix = "delete that line to rerun its cell"
+        try:
+            text = data.decode()
+        except UnicodeDecodeError as err:
+            line = data[:err.start].count(b"\n") + 1
+            raise self._damaged(self.csv_path, f"line {line} is not text", fix) from None
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        try:
+            columns = tuple(reader.fieldnames or ())
+            if not columns:
+                return [], ROW_FIELDS, cut
             missing = set(ROW_FIELDS) - set(columns)
             if not set(columns) <= set(ROW_FIELDS) or not missing <= set(LEGACY_DEFAULTS):
-                raise ValueError(f"{str(self.csv_path)!r} has columns {list(columns)}, not "
-                                 f"{list(ROW_FIELDS)}: choose another --out, or pass --force to discard it")
-            rows = [parse_row({**{k: str(LEGACY_DEFAULTS[k]) for k in missing}, **raw}) for raw in reader]
-        rows = list({row["key"]: row for row in rows}.values())
-        if columns != ROW_FIELDS:
-            self._rewrite(rows)
-        return rows
+                raise UserInputError(f"{str(self.csv_path)!r} has columns {list(columns)}, not "
+                                     f"{list(ROW_FIELDS)}: choose another --out, or pass --force to discard it")
+            rows = []
+            for raw in reader:
+                if None in raw or None in raw.values():
+                    count = len(columns) + len(raw.get(None) or ()) - sum(v is None for v in raw.values())
+                    plural = "s" * (count != 1)
+                    raise self._damaged(self.csv_path, f"line {reader.line_num} has {count} field{plural}, not "
+                                        f"{len(columns)}", fix)
+                try:
+                    rows.append(parse_row({**{k: str(LEGACY_DEFAULTS[k]) for k in missing}, **raw}))
+                except ValueError as err:
+                    raise self._damaged(self.csv_path, f"line {reader.line_num}: {err}", fix) from None
+        except csv.Error as err:  # e.g. a NUL byte
+            raise self._damaged(self.csv_path, f"line {reader.line_num} cannot be read ({err})", fix) from None
+        return list({row["key"]: row for row in rows}.values()), columns, cut
 
     def _rewrite(self, rows: Sequence[Mapping[str, Any]]) -> None:
         """Replace ``results.csv`` by ``rows`` in the current columns (atomically)."""
@@ -612,19 +743,22 @@ class ResultStore:
         return {row["key"] for row in self.rows}
 
     def append(self, row: Mapping[str, Any]) -> None:
-        """Store one cell's row (CSV line flushed to disk, then the JSON rewritten)."""
+        """Store one cell's row: its CSV line, flushed to disk (``results.json`` is written at :meth:`close`)."""
         self._writer.writerow({name: row[name] for name in ROW_FIELDS})
         self._fh.flush()
         os.fsync(self._fh.fileno())
         self.rows.append(dict(row))
-        self._write_json()
 
     def _write_json(self) -> None:
         write_json(self.json_path, {"format": FORMAT, "options": asdict(self.grid.options),
                                     "grid": self.grid.describe(), **self.meta, "rows": self.rows})
 
     def close(self) -> None:
+        """Write ``results.json`` with every row and close the CSV (idempotent)."""
+        if self._fh is None or self._fh.closed:
+            return
         self._fh.close()
+        self._write_json()
 
     def __enter__(self) -> ResultStore:
         return self
@@ -633,18 +767,29 @@ class ResultStore:
         self.close()
 
 
+_INTS = frozenset({"n", "seed", "collisions", "lost", "failed", "alive", "success", "fragmented", "steps"})
+_TEXTS = frozenset({"key", "policy", "task", "scenario", "backend"})
+
+
 def parse_row(raw: Mapping[str, str]) -> dict[str, Any]:
-    """A CSV row back to typed values (ints for identity fields and counts, floats otherwise)."""
-    ints = {"n", "seed", "collisions", "lost", "failed", "alive", "success", "fragmented", "steps"}
+    """A CSV row back to typed values (ints for identity fields and counts, floats otherwise).
+
+    Raises:
+        ValueError: a value that does not parse, naming its column.
+    """
     row: dict[str, Any] = {}
     for name in ROW_FIELDS:
         value = raw[name]
-        if name in ("key", "policy", "task", "scenario", "backend"):
-            row[name] = value
-        elif name in ints:
-            row[name] = int(value)
-        else:
-            row[name] = float(value)
+        try:
+            if name in _TEXTS:
+                row[name] = value
+            elif name in _INTS:
+                row[name] = int(value)
+            else:
+                row[name] = float(value)
+        except (TypeError, ValueError):
+            kind = "an integer" if name in _INTS else "a number"
+            raise ValueError(f"column {name!r} holds {value!r}, not {kind}") from None
     return row
 
 
@@ -659,6 +804,34 @@ class GridReport:
     rows: list[dict[str, Any]]
     ran: list[str]
     skipped: list[str]
+
+
+class BenchInterrupted(KeyboardInterrupt):
+    """A grid run stopped by a signal (SIGINT, or SIGTERM where :func:`stop_on_sigterm` is in force): the
+    rows stored so far are kept, the running cells dropped, the workers stopped.
+
+    Attributes:
+        signum: the signal.
+        kept: rows in the result folder (None until :func:`run_grid` knows).
+    """
+
+    def __init__(self, signum: int = signal.SIGINT, kept: int | None = None) -> None:
+        super().__init__(f"interrupted by signal {signum}")
+        self.signum, self.kept = int(signum), kept
+
+
+@contextlib.contextmanager
+def stop_on_sigterm() -> Iterator[None]:
+    """Within the context (main thread only), SIGTERM raises :class:`BenchInterrupted` like Ctrl-C does."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise BenchInterrupted(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_grid(
@@ -681,31 +854,62 @@ def run_grid(
 
     Returns:
         The rows of the grid's cells (stored and new) and the keys run now and skipped.
+
+    Raises:
+        BenchInterrupted: on Ctrl-C (or SIGTERM under :func:`stop_on_sigterm`), with ``kept`` set to the rows
+            stored; the running cells are dropped and the workers stopped.
+        UserInputError: bad ``workers``, or results in ``out`` that cannot be resumed (nothing is written).
     """
     from tqdm import tqdm
 
+    check_workers(workers)
+    hold_after = _hold_after()
     cells = grid.cells()
     with ResultStore(out, grid, meta, force=force) as store:
         done = store.done
         pending = [cell for cell in cells if cell.key not in done]
         ran: list[str] = []
-        with tqdm(total=len(cells), initial=len(cells) - len(pending), desc="bench", unit="cell",
-                  disable=not progress, dynamic_ncols=True) as bar:
-            for row in execute(pending, grid.options, workers=workers, ray=ray, ray_address=ray_address):
-                store.append(row)
-                ran.append(row["key"])
-                bar.update()
-                if on_row is not None:
-                    on_row(row)
+        try:
+            with tqdm(total=len(cells), initial=len(cells) - len(pending), desc="bench", unit="cell",
+                      disable=not progress, dynamic_ncols=True) as bar, contextlib.closing(
+                          execute(pending, grid.options, workers=workers, ray=ray, ray_address=ray_address)) as rows:
+                for row in rows:
+                    store.append(row)
+                    ran.append(row["key"])
+                    bar.update()
+                    if on_row is not None:
+                        on_row(row)
+                    if hold_after is not None and len(ran) >= hold_after:
+                        while True:  # the test hook: wait here to be killed
+                            time.sleep(3600)
+        except KeyboardInterrupt as err:
+            raise BenchInterrupted(getattr(err, "signum", signal.SIGINT), kept=len(store.rows)) from None
         wanted = {cell.key for cell in cells}
         rows = [row for row in store.rows if row["key"] in wanted]
     return GridReport(rows, ran, [cell.key for cell in cells if cell.key in done])
+
+
+def check_workers(workers: object) -> None:
+    """``UserInputError`` unless ``workers`` is None or a whole number >= 1."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, (int, np.integer))
+                                or workers < 1):
+        raise UserInputError(f"workers = {workers!r} is invalid: give a whole number of processes >= 1 "
+                             "(1: in this process), or leave it out for all cores")
+
+
+def _hold_after() -> int | None:
+    value = os.environ.get(HOLD_AFTER_ENV)
+    return int(value) if value else None
 
 
 def execute(cells: Sequence[Cell], options: EpisodeOptions, *, workers: int | None = None, ray: bool = False,
             ray_address: str | None = None, ray_init: Mapping[str, Any] | None = None
             ) -> Iterator[dict[str, Any]]:
     """Rows of ``cells`` in the order they finish: in this process, a process pool, or Ray tasks.
+
+    When the generator stops early (an exception, Ctrl-C, or ``close()``), pool workers are killed at once,
+    their running cells dropped. Workers ignore SIGINT (the parent stops them) and exit on their own when
+    the parent process dies (``PR_SET_PDEATHSIG`` on Linux, and a thread that watches the parent's pid).
 
     Args:
         cells: what to run.
@@ -720,30 +924,68 @@ def execute(cells: Sequence[Cell], options: EpisodeOptions, *, workers: int | No
     if ray:
         yield from _execute_ray(cells, options, ray_address, dict(ray_init or {}))
         return
+    check_workers(workers)
     workers = (os.cpu_count() or 1) if workers is None else workers
-    check_range("execute", "workers", workers, 1)
     if workers == 1 or len(cells) == 1:
         for cell in cells:
             yield run_cell(cell, options)
         return
     # spawn: a forked child of a process that already ran torch or OpenMP threads can deadlock
-    with ProcessPoolExecutor(max_workers=min(workers, len(cells)), mp_context=get_context("spawn"),
-                             initializer=_worker_init) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(cells)), mp_context=get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    try:
         futures = {pool.submit(run_cell, cell, options) for cell in cells}
-        try:
-            while futures:
-                finished, futures = wait(futures, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    yield future.result()
-        finally:
-            for future in futures:
-                future.cancel()
+        while futures:
+            finished, futures = wait(futures, return_when=FIRST_COMPLETED)
+            for future in finished:
+                yield future.result()
+    except BaseException:  # Ctrl-C, SIGTERM, a failing cell, or the consumer stopped: drop what runs
+        _kill_pool(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _worker_init() -> None:
-    """One thread per worker process (the pool already uses every core)."""
+def _kill_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop a process pool now: pending cells cancelled, workers killed and reaped."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.kill()
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.join(10)
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _worker_init(parent: int | None = None) -> None:
+    """One thread per worker process (the pool already uses every core); Ctrl-C left to the parent; exit
+    when the parent dies."""
     for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ[name] = "1"
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent is not None:
+        _die_with_parent(parent)
+
+
+def _die_with_parent(parent: int, period: float = 0.5, pdeathsig: bool = True) -> None:
+    """Exit this process when ``parent`` is gone: the kernel's parent-death signal where there is one
+    (Linux; ``pdeathsig``), and in any case a daemon thread that polls ``os.getppid()`` every ``period`` s."""
+    if pdeathsig and sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent:  # died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="herdsim-parent-watch", daemon=True).start()
 
 
 def _execute_ray(cells: Sequence[Cell], options: EpisodeOptions, address: str | None,
@@ -751,7 +993,7 @@ def _execute_ray(cells: Sequence[Cell], options: EpisodeOptions, address: str | 
     try:
         import ray
     except ImportError as err:
-        raise ImportError("--ray needs Ray: pip install 'herdsim[ray]' (or pip install ray)") from err
+        raise MissingDependencyError("--ray needs Ray: pip install 'herdsim[ray]' (or pip install ray)") from err
     if not ray.is_initialized():
         ray.init(address=address, **init)
     remote = ray.remote(num_cpus=1)(run_cell)

@@ -113,6 +113,29 @@ class StepResult:
     info: list[dict[str, Any]]
 
 
+    def world(self, w: int) -> WorldStep:
+        """World ``w``'s part of this step, with the world axis dropped."""
+        return WorldStep(self.obs[w], self.reward[w], self.terms[:, w], self.acted[w], self.terminated[w],
+                         {k: v[w] for k, v in self.causes.items()}, bool(self.truncated[w]), bool(self.ended[w]),
+                         self.info[w])
+
+
+@dataclass(frozen=True, eq=False)
+class WorldStep:
+    """One world's step (the fields of :class:`StepResult` without the world axis: ``obs`` ``(n, obs_dim)``,
+    ``reward`` ``(n,)``, ``terms`` ``(len(REWARD_TERMS), n)``, ``truncated`` and ``ended`` bools, ``info`` a dict)."""
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terms: np.ndarray
+    acted: np.ndarray
+    terminated: np.ndarray
+    causes: dict[str, np.ndarray]
+    truncated: bool
+    ended: bool
+    info: dict[str, Any]
+
+
 class SwarmCore:
     """Arrays-in, arrays-out swarm environment of ``n_worlds`` independent worlds (see the module docstring).
 
@@ -281,8 +304,12 @@ class SwarmCore:
         obs = self._observe(graph, self._altitude_error())
         if held is not None:
             self._restore(held, rows)
-        self._obs[worlds] = obs[worlds]
-        return self._obs[worlds].copy(), [self._world_info(int(w), force=False) for w in worlds]
+        if full:
+            self._obs = obs
+        else:  # a new array: the last step's observations may still be held by the caller
+            self._obs = self._obs.copy()
+            self._obs[worlds] = obs[worlds]
+        return obs[worlds], [self._world_info(int(w), force=False) for w in worlds]
 
     def _hold_except(self, rows: np.ndarray) -> tuple:
         """What a reset of ``rows`` must leave unchanged in the other worlds: estimates, roles, graph."""
@@ -394,7 +421,7 @@ class SwarmCore:
         if arr.dtype.kind not in "iuf":
             raise ValueError(f"actions must hold real numbers (int or float), got dtype {arr.dtype}")
         if arr.shape not in ((b, n, k), shape):
-            raise ValueError(f"actions must have shape {(b, n, k)}; got {arr.shape}")
+            raise ValueError(f"actions must have shape {shape}; got {arr.shape}")
         action = arr.reshape(b * n, k).astype(float)
         bad = self._alive & ~np.isfinite(action).all(axis=1)
         if bad.any():
@@ -558,4 +585,122 @@ class SwarmCore:
         self.backend.close()
 
 
-__all__ = ["MAX_WORLDS", "StepResult", "SwarmCore", "make_backend", "without", "world_rows"]
+class SingleWorldCore:
+    """One world of :class:`SwarmCore` with the world axis dropped: what the PettingZoo and single Gymnasium
+    envs and one-episode runners use. It owns no loop: every call goes to the batched core with
+    ``n_worlds = 1`` (:attr:`batch`), whose arrays it shows as views.
+
+    Args:
+        config: the environment configuration.
+    """
+
+    def __init__(self, config: SwarmEnvConfig) -> None:
+        self.batch = SwarmCore(config, n_worlds=1)
+        core = self.batch
+        self.config, self.n, self.dt, self.task = core.config, core.n, core.dt, core.task
+        self.max_steps = core.max_steps
+        self.layout, self.backend = core.layout, core.backend
+        self.action_low, self.action_high, self.obs_low, self.obs_high = (core.action_low, core.action_high,
+                                                                          core.obs_low, core.obs_high)
+        self.act_dim, self.obs_dim, self.state_size = core.act_dim, core.obs_dim, core.state_size
+
+    def reset(self, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, Any]]:
+        """Draw a new episode from ``rng``; returns ``(obs (n, obs_dim), info)``."""
+        obs, infos = self.batch.reset([rng])
+        return obs[0], infos[0]
+
+    def step(self, actions: np.ndarray) -> WorldStep:
+        """One control step under ``(n, act_dim)`` actions (see :meth:`SwarmCore.step`)."""
+        return self.batch.step(actions).world(0)
+
+    @property
+    def alive(self) -> np.ndarray:
+        """``(n,)`` bool (a view)."""
+        return self.batch.alive[0]
+
+    @property
+    def failed(self) -> np.ndarray:
+        return self.batch.failed[0]
+
+    @property
+    def fail_time(self) -> np.ndarray:
+        return self.batch.fail_time[0]
+
+    @property
+    def herding(self) -> np.ndarray:
+        return self.batch.herding[0]
+
+    @property
+    def time(self) -> float:
+        return float(self.batch.time[0])
+
+    @property
+    def steps(self) -> int:
+        return int(self.batch.steps[0])
+
+    @property
+    def los(self) -> NeighbourGraph | None:
+        return self.batch.los
+
+    @property
+    def negotiator(self) -> Negotiator:
+        return self.batch.negotiator
+
+    @property
+    def sensing(self) -> SensingModel | None:
+        return self.batch.sensing
+
+    @property
+    def context(self) -> StepContext | None:
+        """The last step's arrays, with the world axis of the batched core (``(1, n, …)``)."""
+        return self.batch.context
+
+    @property
+    def episode(self):
+        return None if self.batch.episodes is None else self.batch.episodes.worlds[0]
+
+    @property
+    def ground(self) -> float | None:
+        return self.batch.ground
+
+    def metrics(self) -> dict[str, float]:
+        return self.batch.metrics(0)
+
+    def state(self) -> np.ndarray:
+        """``(state_size,)`` float32 (see :meth:`SwarmCore.state`)."""
+        return self.batch.state()[0]
+
+    def state_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.batch.state_bounds()
+
+    def view(self, measured: bool = False) -> SwarmView:
+        return self.batch.view(0, measured=measured)
+
+    def render(self) -> np.ndarray:
+        return self.batch.render(0)
+
+    def close(self) -> None:
+        self.batch.close()
+
+
+class CoreBackedEnv:
+    """``state()``, ``render()`` and ``close()`` of an env wrapping a :class:`SingleWorldCore` (mixed into the
+    PettingZoo and the Gymnasium env, before their API base class)."""
+
+    core: SingleWorldCore
+    render_mode: str | None
+
+    def state(self) -> np.ndarray:
+        """Global state of the swarm (for centralised critics; see :meth:`SwarmCore.state`)."""
+        return self.core.state()
+
+    def render(self) -> np.ndarray | None:
+        """An ``(H, W, 3)`` uint8 frame with ``render_mode="rgb_array"``, else None."""
+        return None if self.render_mode is None else self.core.render()
+
+    def close(self) -> None:
+        self.core.close()
+
+
+__all__ = ["MAX_WORLDS", "CoreBackedEnv", "SingleWorldCore", "StepResult", "SwarmCore", "WorldStep", "make_backend",
+           "without", "world_rows"]

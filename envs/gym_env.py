@@ -14,8 +14,9 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from herdsim.envs.pettingzoo_env import VERSION
-from herdsim.envs.swarm_env import CoreBackedEnv, SwarmCore, SwarmEnvConfig
+from herdsim.envs.core import CoreBackedEnv, SingleWorldCore
+from herdsim.envs.pettingzoo_env import VERSION, checked_config, has_bool
+from herdsim.envs.swarm_env import SwarmEnvConfig, check_seed
 from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
 
 ENV_IDS = {"aggregate": f"herdsim/Aggregate-v{VERSION}", "track": f"herdsim/Track-v{VERSION}",
@@ -41,7 +42,11 @@ class HerdGymEnv(CoreBackedEnv, gymnasium.Env):
     arena (``info["termination_causes"]`` counts them), since a centralised controller answers for the
     whole swarm; a scheduled failure (``failures``) is not its doing: the failed drone drops out (its
     observation rows become zero) and the episode goes on. ``truncated`` at ``episode_seconds``.
-    ``info["metrics"]`` on the last step.
+    ``info["metrics"]`` on the last step. Stepping on after ``terminated`` or ``truncated`` raises
+    ``RuntimeError`` (call ``reset()``), as the parallel env does once its ``agents`` are gone.
+
+    Bad actions (wrong shape, non-real or bool values, NaN / inf unless ``invalid_actions="clip"``) raise
+    ``ValueError`` and change nothing; so does a seed that is not an integer >= 0.
 
     **Arguments**: the fields of :class:`~herdsim.envs.swarm_env.SwarmEnvConfig`, or ``config=``.
 
@@ -51,23 +56,32 @@ class HerdGymEnv(CoreBackedEnv, gymnasium.Env):
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 25}
 
     def __init__(self, config: SwarmEnvConfig | None = None, **kwargs: Any) -> None:
-        self.config = SwarmEnvConfig.from_kwargs(config, **kwargs)
-        self.core = SwarmCore(self.config)
+        self.config = SwarmEnvConfig.from_kwargs(checked_config(config), **kwargs)
+        self.core = SingleWorldCore(self.config)
         self.render_mode = self.config.render_mode
         self.metadata = {**type(self).metadata, "render_fps": self.config.control_rate_hz}
         n = self.core.n
+        self._ended = False
         self.observation_space = spaces.Box(np.tile(self.core.obs_low, (n, 1)),
                                             np.tile(self.core.obs_high, (n, 1)), dtype=np.float32)
         self.action_space = spaces.Box(np.tile(self.core.action_low, (n, 1)),
                                        np.tile(self.core.action_high, (n, 1)), dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        if seed is None and self._np_random is None and self.config.seed is not None:
+        if seed is not None:
+            seed = check_seed("reset(seed)", seed)
+        elif self._np_random is None and self.config.seed is not None:
             seed = self.config.seed
         super().reset(seed=seed)
-        return self.core.reset(self.np_random)
+        obs, info = self.core.reset(self.np_random)
+        self._ended = False
+        return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        if self._ended:
+            raise RuntimeError("step() called on an ended episode (terminated or truncated): call reset() first")
+        if type(action) is not np.ndarray and has_bool(action):  # NumPy would take True as 1.0
+            raise ValueError("actions must hold real numbers (int or float), got bools")
         result = self.core.step(action)
         weights = result.acted / max(int(np.count_nonzero(result.acted)), 1)  # the mean over the drones that acted
         info: dict[str, Any] = {
@@ -77,6 +91,7 @@ class HerdGymEnv(CoreBackedEnv, gymnasium.Env):
         }
         reward = float(result.reward @ weights)
         ended = (result.terminated & ~result.causes["failure"]).any()  # a hardware failure is not the policy's
+        self._ended = bool(ended or result.truncated or not (result.acted & ~result.terminated).any())
         return result.obs, reward, bool(ended), bool(result.truncated), info
 
 
@@ -90,4 +105,4 @@ def register_envs() -> None:
     for task, env_id in ENV_IDS.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(id=env_id, entry_point="herdsim.envs.gym_env:HerdGymEnv",
-                               kwargs={"task": task})
+                               vector_entry_point="herdsim.envs.vector_env:HerdVectorEnv", kwargs={"task": task})

@@ -18,9 +18,11 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from herdsim.envs.swarm_env import CoreBackedEnv, SwarmCore, SwarmEnvConfig
+from herdsim.envs.core import CoreBackedEnv, SingleWorldCore
+from herdsim.envs.swarm_env import SwarmEnvConfig, check_seed
 from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
 
 VERSION = 0
@@ -108,8 +110,8 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
                                 "is_parallelizable": True, "render_fps": 25}
 
     def __init__(self, config: SwarmEnvConfig | None = None, **kwargs: Any) -> None:
-        self.config = SwarmEnvConfig.from_kwargs(config, **kwargs)
-        self.core = SwarmCore(self.config)
+        self.config = SwarmEnvConfig.from_kwargs(checked_config(config), **kwargs)
+        self.core = SingleWorldCore(self.config)
         self.render_mode = self.config.render_mode
         self.metadata = {**type(self).metadata, "render_fps": self.config.control_rate_hz}
         self.possible_agents = [f"drone_{i}" for i in range(self.config.n_drones)]
@@ -129,7 +131,7 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         if seed is not None:
-            self._rng = np.random.default_rng(seed)
+            self._rng = np.random.default_rng(check_seed("reset(seed)", seed))
         elif self._rng is None:
             self._rng = np.random.default_rng(self.config.seed)
         obs, info = self.core.reset(self._rng)
@@ -185,23 +187,83 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
     def _stack_actions(self, actions: Mapping[str, Any]) -> np.ndarray:
         """``(len(actions), act_dim)`` array of the per-agent actions; ``ValueError`` naming a bad one."""
         k = self.core.act_dim
+        values = list(actions.values())
         try:
-            arr = np.asarray(list(actions.values()))
+            arr = np.asarray(values)
         except ValueError:  # ragged: find the culprit below
             arr = None
-        if arr is not None and arr.dtype.kind in "iuf" and arr.shape == (len(actions), k):
+        # a bool array among float ones would be upcast silently: only all-numeric arrays take the fast path
+        if (arr is not None and arr.dtype.kind in "iuf" and arr.shape == (len(actions), k)
+                and all(type(v) is np.ndarray and v.dtype.kind in "iuf" for v in values)):
             return arr
         for agent, value in actions.items():
-            try:
-                one = np.asarray(value)
-            except ValueError as err:
-                raise ValueError(f"action of {agent!r} is not a numeric array: {err}") from None
-            if one.dtype.kind not in "iuf":
-                raise ValueError(f"action of {agent!r} must hold real numbers (int or float), got dtype {one.dtype}")
-            if one.shape != (k,):
-                raise ValueError(f"action of {agent!r} must have shape ({k},), got {one.shape}")
-        raise ValueError(f"actions must each be a ({k},) array of real numbers")  # mixed dtypes, e.g. objects
+            checked_action(agent, value, k, finite=False)
+        return np.asarray([np.asarray(v, dtype=float) for v in values])
 
+
+
+def checked_config(config: object) -> SwarmEnvConfig | None:
+    """``config`` itself if it is a :class:`SwarmEnvConfig` or None, else ``ValueError`` naming it."""
+    if config is not None and not isinstance(config, SwarmEnvConfig):
+        raise ValueError(f"config = {config!r} is invalid: it must be a SwarmEnvConfig or None (or pass the "
+                         "fields as keywords)")
+    return config
+
+
+def has_bool(value: object) -> bool:
+    """True where a (nested) list or tuple holds a Python or NumPy bool (which NumPy would take as 0 / 1)."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    return isinstance(value, (list, tuple)) and any(map(has_bool, value))
+
+
+def checked_action(agent: str, value: object, k: int, finite: bool = True) -> np.ndarray:
+    """One agent's action as a ``(k,)`` float array, or ``ValueError`` naming ``agent`` and the problem.
+
+    Rejects ragged or non-numeric values, bools (a bool dtype, or a bool inside a list), a shape other than
+    ``(k,)`` and, with ``finite``, NaN or inf.
+    """
+    if value is None:
+        raise ValueError(f"action of {agent!r} is None: a live agent needs a ({k},) array (None is for an agent "
+                         "that is done)")
+    try:
+        one = np.asarray(value)
+    except ValueError as err:
+        raise ValueError(f"action of {agent!r} is not a numeric array: {err}") from None
+    if one.dtype.kind not in "iuf" or has_bool(value):
+        got = "bools" if one.dtype.kind in "iuf" else f"dtype {one.dtype}"
+        raise ValueError(f"action of {agent!r} must hold real numbers (int or float), got {got}")
+    if one.shape != (k,):
+        raise ValueError(f"action of {agent!r} must have shape ({k},), got {one.shape}")
+    one = one.astype(float)
+    if finite and not np.isfinite(one).all():
+        raise ValueError(f"action of {agent!r} contains NaN or inf; nothing was changed "
+                         "(invalid_actions='clip' replaces them instead)")
+    return one
+
+
+class HerdAECEnv(parallel_to_aec_wrapper):
+    """PettingZoo's own ``parallel_to_aec`` conversion of :class:`HerdParallelEnv`, checking each action
+    on the turn that passes it.
+
+    The converter only collects actions until the last agent's turn, so a bad action of ``drone_0`` would
+    surface only then, blamed on the last agent, and stay queued for every later call. Here each live
+    agent's action is checked first (``ValueError`` naming the agent: wrong shape, non-real or bool values,
+    NaN / inf unless ``invalid_actions="clip"``); nothing changes and the same agent is still to act.
+    """
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):  # a dead agent's turn takes None
+            core = self.env.core
+            action = checked_action(agent, action, core.act_dim, finite=core.config.invalid_actions == "raise")
+        before = self._actions.get(agent)
+        try:
+            super().step(action)
+        except Exception:
+            if agent in self._actions:  # the parallel step refused: the queued action is withdrawn
+                self._actions[agent] = before
+            raise
 
 
 def parallel_env(**config: Any) -> HerdParallelEnv:
@@ -209,6 +271,7 @@ def parallel_env(**config: Any) -> HerdParallelEnv:
     return HerdParallelEnv(**config)
 
 
-def env(**config: Any):
-    """The AEC form, made by PettingZoo's own ``parallel_to_aec`` (with its order-enforcing wrapper)."""
-    return parallel_to_aec(HerdParallelEnv(**config))
+def env(**config: Any) -> OrderEnforcingWrapper:
+    """The AEC form: PettingZoo's own ``parallel_to_aec`` conversion (:class:`HerdAECEnv`, which checks each
+    action on its own turn) inside its order-enforcing wrapper, as ``parallel_to_aec`` returns it."""
+    return OrderEnforcingWrapper(HerdAECEnv(HerdParallelEnv(**config)))

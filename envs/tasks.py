@@ -477,7 +477,7 @@ class MissionTask(TrackTask):
         return Episode(self._lift(xy, start_z), informed, reference, centroid, takeoff)
 
     def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:
-        start = episode.positions[:, 2]
+        start = episode.positions[..., 2]
         climbed = self.climb_rate * np.maximum(np.asarray(t, dtype=float)[..., None] - episode.takeoff_time, 0.0)
         return np.minimum(start + climbed, np.maximum(start, altitude))
 

@@ -71,12 +71,10 @@ class HerdVectorEnv(VectorEnv):
         self.single_action_space = spaces.Box(np.tile(self.core.action_low, (n, 1)),
                                               np.tile(self.core.action_high, (n, 1)), dtype=np.float32)
         b = self.num_envs
-        self.observation_space = spaces.Box(np.broadcast_to(self.single_observation_space.low, (b, n, self.core.obs_dim)),
-                                            np.broadcast_to(self.single_observation_space.high,
-                                                            (b, n, self.core.obs_dim)), dtype=np.float32)
-        self.action_space = spaces.Box(np.broadcast_to(self.single_action_space.low, (b, n, self.core.act_dim)),
-                                       np.broadcast_to(self.single_action_space.high, (b, n, self.core.act_dim)),
-                                       dtype=np.float32)
+        self.observation_space = spaces.Box(np.tile(self.single_observation_space.low, (b, 1, 1)),
+                                            np.tile(self.single_observation_space.high, (b, 1, 1)), dtype=np.float32)
+        self.action_space = spaces.Box(np.tile(self.single_action_space.low, (b, 1, 1)),
+                                       np.tile(self.single_action_space.high, (b, 1, 1)), dtype=np.float32)
         self._rngs: list[np.random.Generator] | None = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None
@@ -120,7 +118,7 @@ class HerdVectorEnv(VectorEnv):
             infos["_final_obs"] = done
             infos["final_info"] = {key: value for key, value in infos.items() if key != "final_obs"}
             infos["_final_info"] = done
-            new_obs, new_infos = self.core.reset_worlds(worlds, [self._rngs[w] for w in worlds])
+            new_obs, _ = self.core.reset_worlds(worlds, [self._rngs[w] for w in worlds])
             obs = obs.copy()
             obs[worlds] = new_obs
         return obs, result.reward, terminated, result.truncated, infos

@@ -24,9 +24,9 @@ import numpy as np
 
 from herdsim.controllers.observation_layout import build_observations
 from herdsim.controllers.policies import ShepherdingPolicy
+from herdsim.envs.core import SingleWorldCore
 from herdsim.envs.gym_env import HerdGymEnv
 from herdsim.envs.pettingzoo_env import HerdParallelEnv
-from herdsim.envs.swarm_env import SwarmCore
 from herdsim.envs.tasks import reward_terms
 
 APIS = ("parallel", "gym")
@@ -39,14 +39,14 @@ class Interface:
 
     Attributes:
         env: the environment.
-        core: its :class:`SwarmCore`.
+        core: its :class:`SingleWorldCore`.
         stack: observations as returned by the env → ``(n_live, obs_dim)`` array of the live drones.
         unstack: ``(n_live, act_dim)`` actions → what the env's ``step`` takes.
         ended: the step's return value → True when the episode is over.
     """
 
     env: Any
-    core: SwarmCore
+    core: SingleWorldCore
     stack: Callable[[Any], np.ndarray]
     unstack: Callable[[np.ndarray], Any]
     ended: Callable[[tuple], bool]
@@ -69,14 +69,14 @@ def make_interface(api: str, **config: Any) -> Interface:
     return Interface(env, env.core, lambda obs: obs, lambda actions: actions, lambda out: out[2] or out[3])
 
 
-def random_policy(core: SwarmCore, seed: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+def random_policy(core: SingleWorldCore, seed: int = 0) -> Callable[[np.ndarray], np.ndarray]:
     """Uniform actions in the box, one batch per step (the sampling is not the env's cost)."""
     rng = np.random.default_rng(seed)
     low, high = core.action_low, core.action_high
     return lambda obs: rng.uniform(low, high, (len(obs), low.shape[0])).astype(np.float32)
 
 
-def scripted_policy(core: SwarmCore) -> Callable[[np.ndarray], np.ndarray]:
+def scripted_policy(core: SingleWorldCore) -> Callable[[np.ndarray], np.ndarray]:
     """The shepherding policy on the stacked observations (zero rows of lost drones give zero actions)."""
     return ShepherdingPolicy()
 

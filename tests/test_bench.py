@@ -17,6 +17,7 @@ import pytest
 
 from herdsim.controllers.policies import SCRIPTED_POLICIES
 from herdsim.envs.bench import (
+    HOLD_AFTER_ENV,
     ROW_FIELDS,
     Cell,
     EpisodeOptions,
@@ -29,13 +30,14 @@ from herdsim.envs.bench import (
     run_cell,
     run_grid,
 )
-from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig
+from herdsim.envs.core import SingleWorldCore
+from herdsim.envs.swarm_env import SwarmEnvConfig
 from herdsim.scripts import bench as bench_cli
 
 
 def direct_episode(policy_name: str, n: int, seed: int, seconds: float) -> dict[str, float]:
     """The same episode written out by hand: env core, scripted policy, final metrics and return."""
-    core = SwarmCore(SwarmEnvConfig(n_drones=n, task="aggregate", episode_seconds=seconds))
+    core = SingleWorldCore(SwarmEnvConfig(n_drones=n, task="aggregate", episode_seconds=seconds))
     obs, _ = core.reset(np.random.default_rng(seed))
     policy = SCRIPTED_POLICIES[policy_name]()
     policy.reset(core.view())
@@ -70,22 +72,27 @@ def test_two_policy_two_seed_grid_matches_direct_runs(tmp_path):
     assert len(stored) == 4 and tuple(stored[0]) == ROW_FIELDS
 
 
+def wait_for_rows(proc: subprocess.Popen, results, rows: int) -> None:
+    """Wait (no deadline: the run holds there) until ``results`` has ``rows`` rows, failing if ``proc`` ends."""
+    while not (results.exists() and results.read_text().count("\n") >= rows + 1):  # header + rows
+        assert proc.poll() is None, f"the run ended (status {proc.returncode}) before storing {rows} rows"
+        time.sleep(0.05)
+
+
 def test_killed_run_resumes_without_repeating_finished_cells(tmp_path):
     out = tmp_path / "bench"
     args = ["--policies", "shepherding", "idle", "--sizes", "6", "--seeds", "0-5", "--seconds", "6",
             "--workers", "1", "--out", str(out), "--no-plots", "--no-progress"]
+    # the test hook holds the run after its second row, so the kill lands after a known row on any machine
     proc = subprocess.Popen([sys.executable, "-m", "herdsim.scripts.cli", "bench", *args],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, HOLD_AFTER_ENV: "2"})
     results = out / "results.csv"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None:
-        if results.exists() and results.read_text().count("\n") >= 3:  # header + 2 rows
-            break
-        time.sleep(0.02)
+    wait_for_rows(proc, results, 2)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     before = results.read_text().splitlines()
-    assert 3 <= len(before) < 13, "the run should be killed midway"
+    assert len(before) == 3, "the run is killed after its second row"
     with open(results, "a") as fh:  # a row cut off by the kill
         fh.write("shepherding|aggregate|default|n=6|seed=5|pointmass,shep")
     parser = argparse.ArgumentParser()
@@ -121,7 +128,8 @@ def test_row_records_collisions_settle_time_and_tracking():
     assert idle_row["min_distance_episode"] == pytest.approx(idle_row["min_distance"])  # nobody moves
     assert idle_row["m2"] > 0 and math.isnan(idle_row["tracking_error"])
     assert random_row["return"] < idle_row["return"]
-    assert random_row["lost"] >= random_row["collisions"] >= 0
+    # 3 s of uniform random accelerations lose nobody (seed 0: no collision either)
+    assert random_row["lost"] == random_row["collisions"] == 0 and random_row["alive"] == 12
     assert 0.0 < track_row["tracking_error"] < 10.0 and track_row["steps"] == 150
 
 
@@ -203,7 +211,7 @@ def test_lossy_radio_episode_is_seeded():
     config = SwarmEnvConfig(n_drones=8, comms=CommsParams(loss=0.3), episode_seconds=1.0)
     runs = []
     for _ in range(2):
-        core = SwarmCore(config)
+        core = SingleWorldCore(config)
         obs, _ = core.reset(np.random.default_rng(4))
         assert isinstance(core.negotiator, LossyNegotiator)
         for _ in range(10):

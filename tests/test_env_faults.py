@@ -12,9 +12,10 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from herdsim.controllers.policies import ShepherdingPolicy
 from herdsim.controllers.sensing import SensingParams
+from herdsim.envs.core import SingleWorldCore
 from herdsim.envs.faults import FailureSchedule, RandomFailures
 from herdsim.envs.pettingzoo_env import parallel_env
-from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig
+from herdsim.envs.swarm_env import SwarmEnvConfig
 from herdsim.envs.tasks import TERMINATION_CAUSES, TerminationParams
 
 NOISE = SensingParams(position_noise=0.2, velocity_noise=0.2, self_position_noise=0.3, self_velocity_noise=0.4)
@@ -70,12 +71,12 @@ def test_sensing_is_seeded_by_the_episode_and_exact_sensing_changes_nothing():
 
 
 def test_measured_view_carries_the_own_state_noise_of_the_observation():
-    core = SwarmCore(SwarmEnvConfig(n_drones=30, sensing=NOISE))
+    core = SingleWorldCore(SwarmEnvConfig(n_drones=30, sensing=NOISE))
     obs, _ = core.reset(np.random.default_rng(0))
     true, measured = core.view(), core.view(measured=True)
     np.testing.assert_allclose(np.std(measured.positions - true.positions), 0.3, rtol=0.2)
     np.testing.assert_array_equal(core.layout.get(obs, "velocity")[:, :2], measured.velocities.astype(np.float32))
-    plain = SwarmCore(SwarmEnvConfig(n_drones=30))
+    plain = SingleWorldCore(SwarmEnvConfig(n_drones=30))
     plain.reset(np.random.default_rng(0))
     np.testing.assert_array_equal(plain.view(measured=True).positions, true.positions)
 
@@ -160,7 +161,7 @@ def test_a_failure_does_not_end_the_centralised_gym_episode():
 
 def test_random_failures_are_drawn_per_episode_from_its_generator():
     config = SwarmEnvConfig(n_drones=20, failures=RandomFailures(0.2, time=1.0))
-    core = SwarmCore(config)
+    core = SingleWorldCore(config)
     core.reset(np.random.default_rng(5))
     first = np.flatnonzero(np.isfinite(core.fail_time))
     core.reset(np.random.default_rng(5))

@@ -22,7 +22,8 @@ from herdsim.controllers.policies import (
     ShepherdingPolicy,
 )
 from herdsim.controllers.shepherding import ShepherdingController
-from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig
+from herdsim.envs.core import SingleWorldCore
+from herdsim.envs.swarm_env import SwarmEnvConfig
 
 
 def test_layout_slices_are_contiguous_named_and_views():
@@ -85,7 +86,7 @@ def test_build_observations_matches_a_per_drone_loop(rng):
 ])
 def test_shepherding_policy_from_observations_equals_the_controller(backend, task, n, steps):
     config = SwarmEnvConfig(backend=backend, n_drones=n, task=task)
-    core = SwarmCore(config)
+    core = SingleWorldCore(config)
     obs, _ = core.reset(np.random.default_rng(11))
     policy = ShepherdingPolicy()
     controller = ShepherdingController(negotiation=config.negotiation_params)
@@ -109,7 +110,7 @@ def test_shepherding_policy_aggregates_and_beats_random():
     """Scripted shepherding on 20 point masses: one compact component, far higher return than random."""
     returns = {}
     for name in ("shepherding", "random"):
-        core = SwarmCore(SwarmEnvConfig(n_drones=20, task="aggregate", episode_seconds=20.0))
+        core = SingleWorldCore(SwarmEnvConfig(n_drones=20, task="aggregate", episode_seconds=20.0))
         rng = np.random.default_rng(0)
         obs, _ = core.reset(rng)
         policy = ShepherdingPolicy() if name == "shepherding" else RandomPolicy(
@@ -129,7 +130,7 @@ def test_shepherding_policy_aggregates_and_beats_random():
 
 
 def test_controller_policies_equal_their_controllers_on_the_view(rng):
-    core = SwarmCore(SwarmEnvConfig(n_drones=15, task="track"))
+    core = SingleWorldCore(SwarmEnvConfig(n_drones=15, task="track"))
     obs, _ = core.reset(np.random.default_rng(3))
     for policy, law in ((OlfatiPolicy(), OlfatiController()), (EarlierLawPolicy(), EarlierLawController())):
         view = core.view()
@@ -142,7 +143,7 @@ def test_controller_policies_equal_their_controllers_on_the_view(rng):
 
 
 def test_controller_policy_skips_dead_drones():
-    core = SwarmCore(SwarmEnvConfig(n_drones=10))
+    core = SingleWorldCore(SwarmEnvConfig(n_drones=10))
     obs, _ = core.reset(np.random.default_rng(0))
     core.alive[[2, 5]] = False
     view = core.view()
@@ -161,7 +162,7 @@ def test_random_policy_is_seeded_and_in_bounds():
 
 
 def test_every_scripted_policy_has_the_batched_call_shape():
-    core = SwarmCore(SwarmEnvConfig(n_drones=8))
+    core = SingleWorldCore(SwarmEnvConfig(n_drones=8))
     obs, _ = core.reset(np.random.default_rng(1))
     for name, factory in SCRIPTED_POLICIES.items():
         policy = factory()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +25,9 @@ from herdsim.controllers.learned import (  # noqa: E402
     shipped_path,
 )
 from herdsim.envs.bench import Cell, EpisodeOptions, run_cell  # noqa: E402
+from herdsim.envs.core import SingleWorldCore  # noqa: E402
 from herdsim.envs.pettingzoo_env import HerdParallelEnv  # noqa: E402
-from herdsim.envs.swarm_env import SwarmCore, SwarmEnvConfig  # noqa: E402
+from herdsim.envs.swarm_env import SwarmEnvConfig  # noqa: E402
 from herdsim.envs.tasks import TerminationParams  # noqa: E402
 from herdsim.scripts.train import Args, TeamEpisode, command_line, default_alive_bonus, train  # noqa: E402
 
@@ -40,7 +42,10 @@ def smoke(tmp_path_factory):
     out = tmp_path_factory.mktemp("train")
     args = Args(total_steps=4096, sizes=(4, 8), agents=8, n_steps=128, batch_size=256, n_epochs=2,
                 episode_seconds=2.0, checkpoint_every=2048, eval_seeds=2, eval_sizes=(6,), out=str(out))
-    return args, train(args)
+    start = time.perf_counter()
+    trained = train(args)
+    trained.meta["outer_wall_s"] = time.perf_counter() - start
+    return args, trained
 
 
 def test_smoke_training_logs_finite_losses(smoke):
@@ -55,7 +60,10 @@ def test_smoke_training_logs_finite_losses(smoke):
     assert episodes and all(math.isfinite(float(e["return"])) for e in episodes)
     assert {int(e["n"]) for e in episodes} == {4, 8}  # both curriculum stages ran
     meta = trained.meta
-    assert meta["agent_steps"] == 4096 and meta["wall_s"] > 0 and meta["seed"] == 0
+    assert meta["agent_steps"] == 4096 and meta["seed"] == 0
+    # the training's own wall time: part of the time the whole call took (which adds the set-up, the export
+    # and the evaluation), and not a token value (4096 agent-steps take well over a millisecond)
+    assert 1e-3 < meta["wall_s"] <= meta["outer_wall_s"]
     assert "cores" in meta["hardware"]
     assert meta["stages"] == [{"n": 4, "copies": 2, "until_agent_steps": 2048},
                               {"n": 8, "copies": 1, "until_agent_steps": 4096}]
@@ -66,7 +74,7 @@ def test_checkpoint_reloads_and_acts_as_the_sb3_policy(smoke):
     args, trained = smoke
     path = f"{args.out}/policy.pt"
     policy = load_policy(path)
-    core = SwarmCore(SwarmEnvConfig(n_drones=8))
+    core = SingleWorldCore(SwarmEnvConfig(n_drones=8))
     obs, _ = core.reset(np.random.default_rng(5))
     for _ in range(20):  # a few states with moving neighbours
         obs = core.step(policy(obs)).obs
