@@ -103,6 +103,11 @@ class MissionConfig:
 
     def __post_init__(self) -> None:
         owner = "MissionConfig"
+        for name in ("n_drones", "batches", "seed"):  # whole numbers (not 1.5, not True)
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"{owner}.{name} = {value!r} is invalid: it must be a whole number")
+        check_range(owner, "seed", self.seed, 0)
         check_range(owner, "n_drones", self.n_drones, 2)
         check_choice(owner, "controller", self.controller, tuple(CONTROLLERS))
         check_choice(owner, "flight", self.flight, FLIGHTS)
@@ -486,6 +491,8 @@ def load_mission_config(path: str | os.PathLike) -> MissionConfig:
         raise FileNotFoundError(f"configuration file {str(path)!r} not found") from None
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"configuration file {str(path)!r} is not valid TOML: {err}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"configuration file {str(path)!r} is not a text (UTF-8) TOML file") from None
     try:
         return config_from_dict(MissionConfig, data)
     except ValueError as err:

@@ -16,6 +16,34 @@ from pathlib import Path
 import numpy as np
 
 
+class UserInputError(ValueError):
+    """What the user asked for cannot be done as given (a bad option value, a damaged result file): the
+    command line reports it in one line with exit status 2. Its message names the option or the file, the
+    value, and how to fix it. A ``ValueError`` subclass, so library callers may catch either."""
+
+
+class MissingDependencyError(ModuleNotFoundError):
+    """An optional dependency a requested feature needs is not installed; the message says what to install.
+    The command line reports it in one line with exit status 2 (any other ``ImportError`` is a bug and
+    keeps its traceback)."""
+
+
+@contextlib.contextmanager
+def user_input(where: str = "") -> Iterator[None]:
+    """Turn a ``ValueError`` raised while validating user input (building configurations from options or
+    files) into a :class:`UserInputError`, prefixed with ``where`` (e.g. ``"--config 'a.toml': "``).
+
+    Use it only around validation, never around a run: a ``ValueError`` from the run itself is a
+    programming error and must keep its traceback."""
+    try:
+        yield
+    except ValueError as err:
+        message = " ".join(str(err).split())
+        if isinstance(err, UserInputError) and message.startswith(where):
+            raise
+        raise UserInputError(message if message.startswith(where) else f"{where}{message}") from err
+
+
 def ensure_writable_dir(path: str | os.PathLike) -> Path:
     """Create ``path`` (a folder) if needed and check it is writable; ``OSError`` says which path and why."""
     folder = Path(path)

@@ -13,7 +13,9 @@ per policy), ``degradation_[<axis>_]<task>_<backend>_<scenario>_n<n>.png`` for e
 grid sweeps (success, components, negotiation error, collisions and tracking error against the packet
 loss — no axis in the name —, the delay, the noise or the failure fraction, one line per policy),
 ``fragmentation.png``, and ``videos/<cell>.mp4`` for the cells chosen with ``--video``.
-Rerunning the same command resumes: finished cells are skipped.
+Rerunning the same command resumes: finished cells are skipped. Every option, the TOML file and the
+``--video`` filters are checked before anything is written or run; SIGTERM or Ctrl-C stops the workers,
+keeps the finished cells and says so in one line (exit status 128 + the signal).
 
 A TOML file holds the same names as the flags, with underscores (``policies``, ``tasks``, ``scenarios``,
 ``sizes``, ``seeds`` as a list or ``"0-19"``, ``backends``, ``losses``, ``delays``, ``noises``,
@@ -28,6 +30,7 @@ import logging
 import math
 import re
 import shlex
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -41,14 +44,24 @@ from herdsim.envs.bench import (
     RATE_FIELDS,
     SWEEP_NAMES,
     SWEEPS,
+    BenchInterrupted,
     Cell,
     Grid,
+    check_workers,
     leaderboard,
     leaderboard_markdown,
     run_cell,
     run_grid,
+    stop_on_sigterm,
 )
-from herdsim.envs.io import ensure_writable_dir, write_json, write_text
+from herdsim.envs.io import (
+    MissingDependencyError,
+    UserInputError,
+    ensure_writable_dir,
+    user_input,
+    write_json,
+    write_text,
+)
 
 log = logging.getLogger(__name__)
 
@@ -100,32 +113,82 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_config(path: str | Path) -> dict[str, Any]:
-    """The options of a TOML file (top level, or its ``[bench]`` table)."""
+    """The options of a TOML file (top level, or its ``[bench]`` table).
+
+    Raises:
+        UserInputError: the file is not UTF-8 TOML or its ``bench`` is not a table (naming the file).
+        FileNotFoundError: no such file (naming it).
+    """
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
         try:
             import tomli as tomllib
         except ModuleNotFoundError as err:
-            raise ModuleNotFoundError("reading --config needs Python >= 3.11 or the tomli package "
-                                      "(pip install tomli)") from err
-    with open(path, "rb") as fh:
-        data = tomllib.load(fh)
-    return dict(data.get("bench", data))
+            raise MissingDependencyError("reading --config needs Python >= 3.11 or the tomli package "
+                                         "(pip install tomli)") from err
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"configuration file {str(path)!r} not found") from None
+    except UnicodeDecodeError:
+        raise UserInputError(f"configuration file {str(path)!r} is not a text (UTF-8) TOML file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise UserInputError(f"configuration file {str(path)!r} is not valid TOML: {err}") from None
+    table = data.get("bench", data)
+    if not isinstance(table, dict):
+        raise UserInputError(f"configuration file {str(path)!r}: bench = {table!r} is invalid: give a [bench] "
+                             "table of options")
+    return dict(table)
+
+
+def check_settings(settings: Mapping[str, Any], where: str = "") -> None:
+    """``UserInputError`` naming the setting unless each run setting has its type (and every ``--video``
+    filter its syntax)."""
+    if not isinstance(settings["out"], (str, Path)) or not str(settings["out"]):
+        raise UserInputError(f"{where}out = {settings['out']!r} is invalid: give a folder path")
+    try:
+        check_workers(settings["workers"])
+    except UserInputError as err:
+        raise UserInputError(f"{where}{err}") from None
+    if not isinstance(settings["ray"], bool):
+        raise UserInputError(f"{where}ray = {settings['ray']!r} is invalid: give true or false")
+    if settings["ray_address"] is not None and not isinstance(settings["ray_address"], str):
+        raise UserInputError(f"{where}ray_address = {settings['ray_address']!r} is invalid: give an address "
+                             "string (e.g. 'auto')")
+    video = settings["video"]
+    if not isinstance(video, list) or not all(isinstance(spec, str) for spec in video):
+        raise UserInputError(f"{where}video = {video!r} is invalid: give a filter string or a list of them, "
+                             "e.g. ['policy=ppo,n=20,seed=0']")
+    probe = Cell("idle", "aggregate", None, 2, 0, "pointmass")
+    for spec in video:
+        matches(probe, spec)  # raises on bad syntax
 
 
 def resolve(args: argparse.Namespace) -> tuple[Grid, dict[str, Any]]:
-    """The grid and the run settings from a TOML file (if given) overridden by the flags."""
+    """The grid and the run settings from a TOML file (if given) overridden by the flags.
+
+    Raises:
+        UserInputError: any bad option, naming it (and the file, for options read from it).
+    """
     values: dict[str, Any] = load_config(args.config) if args.config else {}
     grid_flags = ("policies", "tasks", "scenarios", "sizes", "seeds", "backends", *(s.grid for s in SWEEPS),
                   "episode_seconds", "failure_time")
-    for name in (*grid_flags, *RUN_KEYS):
-        if getattr(args, name, None) is not None:
-            values[name] = getattr(args, name)
+    flagged = {name for name in (*grid_flags, *RUN_KEYS) if getattr(args, name, None) is not None}
+    from_file = set(values) - flagged
+    values.update({name: getattr(args, name) for name in flagged})
     settings = {name: values.pop(name, DEFAULTS[name]) for name in RUN_KEYS}
     if isinstance(settings["video"], str):
         settings["video"] = [settings["video"]]
-    return Grid.from_mapping(values), settings
+    try:
+        with user_input():
+            check_settings(settings)
+            return Grid.from_mapping(values), settings
+    except UserInputError as err:  # name the file when the option at fault came from it
+        if any(re.search(rf"\b{re.escape(name)}\b", str(err)) for name in from_file):
+            raise UserInputError(f"configuration file {str(args.config)!r}: {err}") from err
+        raise
 
 
 def command_line(grid: Grid, settings: Mapping[str, Any]) -> str:
@@ -175,7 +238,7 @@ def matches(cell: Cell, spec: str) -> bool:
             except ValueError:
                 ok = False
         if not ok:
-            raise ValueError(f"video filter {spec!r} is invalid: write field=value pairs joined by commas, "
+            raise UserInputError(f"video filter {spec!r} is invalid: write field=value pairs joined by commas, "
                              f"fields {', '.join(FILTER_FIELDS)} (e.g. policy=ppo,n=20,seed=0)")
         wanted[name] = value
     actual = {"policy": cell.policy, "task": cell.task, "scenario": cell.scenario or DEFAULT_SCENARIO,
@@ -190,12 +253,17 @@ def video_name(cell: Cell) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    grid, settings = resolve(args)
+    grid, settings = resolve(args)  # everything checked before a file is made
     out = ensure_writable_dir(settings["out"])
     command = command_line(grid, settings)
-    report = run_grid(grid, out, workers=settings["workers"], ray=bool(settings["ray"]),
-                      ray_address=settings["ray_address"], force=args.force, progress=not args.no_progress,
-                      meta={"command": command})
+    try:
+        with stop_on_sigterm():
+            report = run_grid(grid, out, workers=settings["workers"], ray=settings["ray"],
+                              ray_address=settings["ray_address"], force=args.force,
+                              progress=not args.no_progress, meta={"command": command})
+    except BenchInterrupted as stop:
+        print(f"herdsim bench: interrupted, {stop.kept} cells kept, rerun to resume", file=sys.stderr)
+        return 128 + stop.signum
     log.info("ran %d cells, %d already done", len(report.ran), len(report.skipped))
     board = leaderboard(report.rows, grid)
     table = leaderboard_markdown(board)

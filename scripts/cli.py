@@ -7,19 +7,22 @@
     herdsim perf     benchmarks that print tables (pointmass, flight, env)
     herdsim list     registered scenarios, controllers and tasks
 
-Errors in what the user asked for (bad option values, unwritable paths, a missing renderer) end the
-program with a one-line message and exit status 2, never a traceback.
+Errors in what the user asked for (bad option values or files, unwritable paths, a missing optional
+dependency or renderer) end the program with a one-line message and exit status 2, never a traceback:
+each sub-command validates its options at its boundary and raises :class:`UserError`
+(:class:`herdsim.envs.io.UserInputError`). Any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import logging
 import sys
 from collections.abc import Sequence
 from typing import NoReturn
+
+from herdsim.envs.io import MissingDependencyError, UserInputError
 
 # sub-command → module with ``add_arguments(parser)`` and ``run(args) -> int``
 COMMANDS = {
@@ -32,8 +35,8 @@ COMMANDS = {
 }
 
 
-class UserError(Exception):
-    """A problem with what the user asked for: reported in one line, exit status 2."""
+UserError = UserInputError
+"""A problem with what the user asked for: reported in one line, exit status 2 (a ``ValueError``)."""
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -48,8 +51,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=OneLineParser)
     for name, (module, help_text) in COMMANDS.items():
-        if importlib.util.find_spec(module) is None:  # a sub-command whose module is not installed
-            continue
         p = sub.add_parser(name, help=help_text, description=help_text)
         importlib.import_module(module).add_arguments(p)
         p.set_defaults(_module=module)
@@ -65,7 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(message)s")
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
-    except (UserError, ValueError, ImportError, OSError) as err:
+    except (UserInputError, MissingDependencyError, OSError) as err:
         if args.verbose:
             raise
         print(f"herdsim {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)
