@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import os
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from herdsim.envs.io import ensure_writable_dir, write_json, write_npz
+from herdsim.envs.io import UserInputError, ensure_writable_dir, user_input, write_json, write_npz
 
 CAMERAS = ("track", "top", "chase")
 
@@ -74,14 +75,22 @@ def run(args: argparse.Namespace) -> int:
 
     from herdsim.envs.flight import FlightMission, MissionConfig, load_mission_config
 
-    out = ensure_writable_dir(args.out)
-    base = load_mission_config(args.config) if args.config else MissionConfig()
-    given = {name: value for name, value in (("n_drones", args.drones), ("controller", args.controller),
-                                             ("flight", args.flight), ("seconds", args.seconds), ("seed", args.seed))
-             if value is not None}
-    physics = base.physics if args.control_hz is None else replace(base.physics, control_dt=1.0 / args.control_hz)
-    config = replace(base, physics=physics, **given)
-    mission = FlightMission(config)  # compiles the scene: errors (assets, config) surface before any output
+    if args.control_hz is not None and not (math.isfinite(args.control_hz) and args.control_hz > 0.0):
+        raise UserInputError(f"--control-hz {args.control_hz:g} is invalid: give a rate in Hz > 0 that divides the "
+                             "200 Hz physics rate, e.g. 50")
+    for flag, value in (("--fps", args.fps), ("--width", args.width), ("--height", args.height)):
+        if not (math.isfinite(value) and value > 0):
+            raise UserInputError(f"{flag} {value:g} is invalid: give a number > 0")
+    with user_input():  # the options and the file are checked here; a ValueError of the flight is a bug
+        base = load_mission_config(args.config) if args.config else MissionConfig()
+        given = {name: value for name, value in (("n_drones", args.drones), ("controller", args.controller),
+                                                 ("flight", args.flight), ("seconds", args.seconds),
+                                                 ("seed", args.seed)) if value is not None}
+        physics = base.physics if args.control_hz is None else replace(base.physics,
+                                                                        control_dt=1.0 / args.control_hz)
+        config = replace(base, physics=physics, **given)
+        out = ensure_writable_dir(args.out)
+        mission = FlightMission(config)  # compiles the scene: errors (assets, config) surface before any output
     video = renderer = clock = None
     if args.video:
         from herdsim.envs.rendering import SwarmRenderer

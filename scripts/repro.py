@@ -4,14 +4,19 @@ Runs the three methods (shepherding, Olfati-Saber Alg. 1, the reconstructed earl
 four reconstructed Fig. 3 cases and the shepherding scheme on the Fig. 4 tracking case. Each run is
 written as soon as it finishes (``runs/<case>__<method>.npz``) together with the updated metrics table
 (``metrics.json``, ``metrics.md``); rerunning the command skips finished runs, so an interrupted
-reproduction resumes. Figures are drawn from the saved runs at the end.
+reproduction resumes. Each run stores the options that made it (case, method, seed, duration, dt); a
+resume reuses only runs made with the same options and refuses, before running anything, a folder whose
+runs were made with others (or cannot be read), saying which file and how to go on. Figures are drawn
+from the saved runs at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +24,7 @@ from tqdm import tqdm
 
 from herdsim.controllers.registry import CONTROLLERS, make_controller
 from herdsim.envs import metrics
-from herdsim.envs.io import ensure_writable_dir, write_json, write_text
+from herdsim.envs.io import UserInputError, ensure_writable_dir, write_json, write_text
 from herdsim.envs.pointmass import Trajectory, simulate
 from herdsim.envs.scenarios import make_scenario
 
@@ -28,6 +33,9 @@ log = logging.getLogger(__name__)
 CASES = ("case1", "case2", "case3", "case4")
 METHODS = ("shepherding", "olfati", "earlier_law")
 TRACK_RUNS = (("track", "shepherding"),)
+
+MAX_STEPS = 10_000_000
+"""Most control steps one run may take (duration / dt)."""
 
 # columns of the metrics table: key in the summary row → header
 COLUMNS = {
@@ -76,33 +84,91 @@ def markdown_table(rows: list[dict]) -> str:
     return "\n".join([head, rule, *body]) + "\n"
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """``UserInputError`` naming the flag unless ``--seed``, ``--seconds`` and ``--dt`` are usable."""
+    if args.seed < 0:
+        raise UserInputError(f"--seed {args.seed} is invalid: give a whole number >= 0")
+    if not (math.isfinite(args.dt) and 0.0 < args.dt <= 1.0):
+        raise UserInputError(f"--dt {args.dt:g} is invalid: give a control step in s in (0, 1], e.g. 0.01")
+    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0.0):
+        raise UserInputError(f"--seconds {args.seconds:g} is invalid: give a duration in s > 0")
+
+
+def run_options(case: str, method: str, duration: float, args: argparse.Namespace) -> dict:
+    """What makes a run: the options stored with it and compared on a resume."""
+    return {"case": case, "method": method, "seed": int(args.seed), "seconds": float(duration),
+            "dt": float(args.dt)}
+
+
+def load_run(path: Path) -> Trajectory:
+    """A saved run; ``UserInputError`` naming the file if it cannot be read."""
+    try:
+        return Trajectory.load(path)
+    except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as err:
+        if path.stat().st_size == 0:
+            kind = "empty"
+        elif isinstance(err, (zipfile.BadZipFile, EOFError)):
+            kind = "truncated or not an .npz archive"
+        else:
+            kind = "not a run saved by herdsim repro"
+        raise UserInputError(f"{str(path)!r} is {kind}: delete it to rerun that run, or pass --force to rerun "
+                             "every run") from None
+
+
+def _format_options(options: object) -> str:
+    if not isinstance(options, dict):
+        return "unrecorded options (an older herdsim)"
+    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in options.items()
+                     if k in ("seed", "seconds", "dt"))
+
+
 def run(args: argparse.Namespace) -> int:
+    check_args(args)
+    plan = []
+    for case, method in planned_runs(args):
+        scenario = make_scenario(case, seed=args.seed)
+        duration = scenario.duration if args.seconds is None else args.seconds
+        if round(duration / args.dt) > MAX_STEPS:
+            raise UserInputError(f"{case}: {duration:g} s at --dt {args.dt:g} is {round(duration / args.dt)} steps, "
+                                 f"more than {MAX_STEPS}: give a larger --dt or a shorter --seconds")
+        plan.append((case, method, scenario, duration, run_options(case, method, duration, args)))
     out = ensure_writable_dir(args.out)
     runs_dir = ensure_writable_dir(out / "runs")
-    rows: list[dict] = []
-    for case, method in planned_runs(args):
+    stored: dict[tuple[str, str], Trajectory] = {}
+    for case, method, _, _, options in plan:  # every stored run checked before anything runs
         path = runs_dir / f"{case}__{method}.npz"
-        scenario = make_scenario(case, seed=args.seed)
-        if path.exists() and not args.force:
-            traj = Trajectory.load(path)
+        if not path.exists() or args.force:
+            continue
+        traj = load_run(path)
+        made = traj.info.get("options")
+        if made != options:
+            raise UserInputError(f"{str(path)!r} was made with {_format_options(made)}, not "
+                                 f"{_format_options(options)}: choose another --out, pass the same options, or "
+                                 "pass --force to rerun every run")
+        stored[case, method] = traj
+    rows: list[dict] = []
+    for case, method, scenario, duration, options in plan:
+        path = runs_dir / f"{case}__{method}.npz"
+        if (case, method) in stored:
+            traj = stored[case, method]
             log.info("%-6s %-12s already done (%s)", case, method, path)
             wall = traj.info.get("wall_s", float("nan"))
         else:
             controller = make_controller(method)
-            duration = scenario.duration if args.seconds is None else args.seconds
             steps = round(duration / args.dt)
             with tqdm(total=steps, desc=f"{case} {method}", unit="step", leave=False) as bar:
                 start = time.perf_counter()
                 traj = simulate(scenario, controller, duration=duration, dt=args.dt,
                                 progress=lambda k, total: bar.update(1))
                 wall = time.perf_counter() - start
-            traj.info.update(seed=args.seed, wall_s=wall, description=scenario.description)
+            traj.info.update(seed=args.seed, wall_s=wall, description=scenario.description, options=options)
             traj.save(path)
         rows.append(summarise(case, method, traj, wall))
         r = rows[-1]
         log.info("%-6s %-20s n=%-4d components=%d M1=%.3f M2=%.2f void=%.2f (%.1f s)", case, r["label"], r["n"],
                  r["components"], r["m1"], r["m2"], r["void"], wall)
-        write_json(out / "metrics.json", {"seed": args.seed, "dt": args.dt, "runs": rows})
+        write_json(out / "metrics.json", {"seed": args.seed, "dt": args.dt, "seconds": args.seconds,
+                                          "runs": rows})
         write_text(out / "metrics.md", markdown_table(rows))
     if not args.no_figures:
         from herdsim.scripts import figures
@@ -115,4 +181,4 @@ def run(args: argparse.Namespace) -> int:
 
 def load_runs(out: Path, rows: list[dict]) -> dict[tuple[str, str], Trajectory]:
     """The saved trajectories of ``rows``, keyed by (case, method)."""
-    return {(r["case"], r["method"]): Trajectory.load(out / "runs" / f"{r['case']}__{r['method']}.npz") for r in rows}
+    return {(r["case"], r["method"]): load_run(out / "runs" / f"{r['case']}__{r['method']}.npz") for r in rows}

@@ -123,7 +123,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     values = {f.name: getattr(args, f.name) for f in fields(Args)}
     values.update({name: tuple(values[name]) for name in ("sizes", "hidden", "eval_sizes")})
-    meta = train(Args(**values)).meta
+    from herdsim.envs.io import user_input
+
+    with user_input():  # a bad flag value: one line; a ValueError of the training itself keeps its traceback
+        settings = Args(**values)
+    meta = train(settings).meta
     print(json.dumps({k: meta[k] for k in ("checkpoint", "agent_steps", "wall_s", "evaluation") if k in meta},
                      indent=2))
     return 0
