@@ -63,10 +63,17 @@ def test_sweep_grid_rows_degrade_resume_and_plot(tmp_path):
         assert row["failed"] == (2 if failure else 0) and row["alive"] == 8 - row["failed"]
         assert row["lost"] == row["failed"]  # nobody crashed or collided: the failures only
         assert row["success"] == 1 and row["components"] == 1.0  # the survivors hold together
-        if (delay, noise, failure) != (0.0, 0.0, 0.0):
-            assert row["return"] != ideal["return"]  # every axis changes the episode
+        # every axis changes the episode, each its own way (measured: ideal -40.08 per drone; the delay alone
+        # -40.15, the noise alone -40.31, both -40.92; with 2 of 8 drones failing half-way -36.4 to -37.1,
+        # since a failed drone adds no more per-step cost)
+        if failure:
+            assert ideal["return"] + 2.0 < row["return"] < ideal["return"] + 6.0
+            assert row["m2"] < ideal["m2"] - 0.3  # the six survivors gather tighter (3.14-3.19 m vs 3.62 m)
+        elif delay or noise:
+            assert ideal["return"] - 2.0 < row["return"] < ideal["return"] - 0.03  # a worse radio or sensing costs
     late = rows[0.1, 0.0, 0.0]
-    assert late["key"].endswith("|delay=0.1") and late["m2"] != ideal["m2"]
+    assert late["key"].endswith("|delay=0.1")
+    assert late["m2"] == pytest.approx(ideal["m2"], rel=0.01)  # a 0.1 s delay keeps the final shape (-0.25 %)
     again = run_cell(Cell("shepherding", "aggregate", None, 8, 0, "pointmass", noise=0.2), OPTIONS)
     stored = rows[0.0, 0.2, 0.0]
     for name, value in again.items():  # noise is seeded: the same row
@@ -176,7 +183,10 @@ def test_state_based_policies_see_the_sensing_noise_too():
     short = EpisodeOptions(episode_seconds=1.0)
     exact = run_cell(Cell("olfati", "aggregate", None, 8, 0, "pointmass"), short)
     noisy = run_cell(Cell("olfati", "aggregate", None, 8, 0, "pointmass", noise=0.2), short)
-    assert noisy["return"] != exact["return"] and noisy["m1"] != exact["m1"]
+    # the noisy measurements make the spacing less even (M1 0.547 -> 0.559 m) and change the reward
+    # (-30.87 -> -30.76), without wrecking the episode
+    assert exact["m1"] * 1.01 < noisy["m1"] < exact["m1"] * 1.2
+    assert 0.03 < abs(noisy["return"] - exact["return"]) < 1.0
 
 
 def test_every_sweep_is_a_key_field_of_the_rows():
@@ -197,7 +207,7 @@ def test_wind_gusts_are_a_mujoco_sweep():
     short = EpisodeOptions(episode_seconds=1.0)
     calm, gusty = (run_cell(Cell("idle", "mission", None, 4, 0, "mujoco", gust=g), short) for g in (0.0, 3.0))
     assert gusty["gust"] == 3.0 and calm["gust"] == 0.0
-    assert gusty["m2"] != calm["m2"]  # the gusts move the hovering drones
+    assert 0.1 < abs(gusty["m2"] - calm["m2"]) < 2.0  # the gusts move the hovering drones (measured: 0.41 m in 1 s)
 
 
 def test_blind_sector_and_vehicle_spread_sweeps():
@@ -210,7 +220,9 @@ def test_blind_sector_and_vehicle_spread_sweeps():
     short = EpisodeOptions(episode_seconds=2.0)
     seeing, half_blind = (run_cell(Cell("shepherding", "aggregate", None, 10, 0, "pointmass", blind=b), short)
                           for b in (0.0, 180.0))
-    assert half_blind["blind"] == 180.0 and half_blind["m2"] != seeing["m2"]  # half the neighbours unseen
+    # half the neighbours unseen: those behind no longer hold the drone back, the swarm ends tighter
+    # (measured M2 5.01 -> 4.80 m)
+    assert half_blind["blind"] == 180.0 and seeing["m2"] - 1.0 < half_blind["m2"] < seeing["m2"] - 0.1
     spread = Cell("idle", "aggregate", None, 4, 0, "mujoco", spread=0.2).config(OPTIONS).vehicles
     assert spread.mass == (0.8, 1.2) and spread.thrust == (0.8, 1.2) and spread.motor_time_constant == (0.8, 1.2)
     grid, settings = parse("--policies", "idle", "--backends", "mujoco", "--spreads", "0", "0.2",
