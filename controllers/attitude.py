@@ -1,22 +1,26 @@
-"""Geometric attitude control on SO(3), altitude hold and the X-quadrotor mixer (SPEC §9.2).
+"""Geometric attitude control on SO(3) and the X-quadrotor mixer (SPEC §9.2).
 
-Pure numpy, no simulator inside. World frame ENU, body frame FLU, rotations body-to-world ``(..., 3, 3)``,
-angular velocity Ω in the body frame (rad/s), moments in N·m, thrusts in N.
-
-Reference functions (over leading ``...`` dimensions):
+No simulator inside. World frame ENU, body frame FLU, rotations body-to-world ``(..., 3, 3)``, angular
+velocity Ω in the body frame (rad/s), moments in N·m, thrusts in N. The maths is compiled once, in
+:mod:`herdsim.controllers.flight_kernels`; these functions give it numpy shapes (over leading ``...``):
 
     e_R = attitude_error(R_d, R)                  ½ vee(R_dᵀR - RᵀR_d)
     M = attitude_moment(R_d, R, omega, J, K_R, K_W)  -K_R e_R - K_Ω Ω + Ω × JΩ   (Ω_d = 0)
     f = collective_thrust(F_des, R)               F_des · (R ẑ)
     u = mix(wrench, allocation_inv, f_max)        [f, Mx, My, Mz] -> 4 rotor thrusts, saturated
 
-and :class:`AttitudeMixer`, the same maths fused into one matrix product per physics step with
-preallocated buffers (the MuJoCo backend's hot path); a test checks it against the reference functions.
+and :class:`AttitudeMixer` is the batched attitude control + mixer for ``n`` drones with preallocated
+buffers. The MuJoCo backend calls the fused per-physics-step kernel (``flight_kernels.physics_step``)
+directly.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from herdsim.controllers import flight_kernels as kernels
 
 
 def pd_gains(inertia_diag: np.ndarray, omega_n: np.ndarray | float,
@@ -37,20 +41,23 @@ def pd_gains(inertia_diag: np.ndarray, omega_n: np.ndarray | float,
     return j * w**2, 2.0 * z * w * j
 
 
-def vee(skew: np.ndarray) -> np.ndarray:
-    """``(..., 3)`` vector of ``(..., 3, 3)`` skew-symmetric matrices."""
-    return np.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], axis=-1)
+def _rows(*values: tuple[np.ndarray, tuple[int, ...]]) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """``(value, tail)`` pairs broadcast over their leading shape and flattened to C-contiguous float
+    ``(-1, prod(tail))`` arrays (rotations ``(..., 3, 3)`` -> ``(-1, 9)`` row-major); returns the shape too."""
+    arrays = [(np.asarray(v, dtype=float), tail) for v, tail in values]
+    shape = np.broadcast_shapes(*(a.shape[:a.ndim - len(tail)] for a, tail in arrays))
+    size = math.prod(shape)
+    return shape, [np.ascontiguousarray(np.broadcast_to(a, shape + tail)).reshape(size, math.prod(tail))
+                   for a, tail in arrays]
 
 
 def attitude_error(rot_d: np.ndarray, rot: np.ndarray) -> np.ndarray:
     """``e_R = ½ vee(R_dᵀR - RᵀR_d)`` ``(..., 3)`` (rad-like; ≈ rotation vector for small errors)."""
-    a = np.swapaxes(rot_d, -1, -2) @ rot
-    return 0.5 * vee(a - np.swapaxes(a, -1, -2))
-
-
-def gyroscopic(omega: np.ndarray, inertia: np.ndarray) -> np.ndarray:
-    """``Ω × JΩ`` ``(..., 3)`` for body rates ``(..., 3)`` (rad/s) and ``(3, 3)`` inertia (kg m²)."""
-    return np.cross(omega, omega @ inertia.T)
+    shape, (rd, r) = _rows((rot_d, (3, 3)), (rot, (3, 3)))
+    rd_t = np.ascontiguousarray(rd.reshape(-1, 3, 3).transpose(0, 2, 1)).reshape(-1, 9)
+    out = np.empty((len(r), 3))
+    kernels.attitude_errors(rd_t, r, out)
+    return out.reshape(*shape, 3)
 
 
 def attitude_moment(rot_d: np.ndarray, rot: np.ndarray, omega: np.ndarray, inertia: np.ndarray,
@@ -63,18 +70,17 @@ def attitude_moment(rot_d: np.ndarray, rot: np.ndarray, omega: np.ndarray, inert
         inertia: ``(3, 3)`` body inertia about the centre of mass (kg m²).
         k_r, k_omega: ``(3,)`` gains (N·m/rad, N·m·s/rad), e.g. from :func:`pd_gains`.
     """
-    return -k_r * attitude_error(rot_d, rot) - k_omega * omega + gyroscopic(omega, inertia)
+    shape, (rd, r, w) = _rows((rot_d, (3, 3)), (rot, (3, 3)), (omega, (3,)))
+    rd_t = np.ascontiguousarray(rd.reshape(-1, 3, 3).transpose(0, 2, 1)).reshape(-1, 9)
+    p = kernels.pack_params(inertia, k_r, k_omega, None, 1.0, allocation_inv=np.eye(4))
+    out = np.empty((len(r), 4))
+    kernels.attitude_wrench(rd_t, r, w, np.zeros(len(r)), p, out)
+    return out[:, 1:].reshape(*shape, 3)
 
 
 def collective_thrust(force_des: np.ndarray, rot: np.ndarray) -> np.ndarray:
     """``f = F_des · (R ẑ)`` ``(...)`` (N): the desired force projected on the current thrust axis."""
     return np.einsum("...i,...i->...", force_des, rot[..., :, 2])
-
-
-def altitude_acceleration(z: np.ndarray, vz: np.ndarray, z_ref: np.ndarray, k_pz: float,
-                          k_dz: float) -> np.ndarray:
-    """Altitude-hold PD ``a_z = k_pz (z_ref - z) - k_dz v_z`` (m/s²) for ``(...)`` heights (m) and rates."""
-    return k_pz * (z_ref - z) - k_dz * vz
 
 
 def allocation_matrix(rotor_xy: np.ndarray, yaw_signs: np.ndarray, k_m: float) -> np.ndarray:
@@ -89,13 +95,6 @@ def allocation_matrix(rotor_xy: np.ndarray, yaw_signs: np.ndarray, k_m: float) -
     return np.stack([np.ones(4), xy[:, 1], -xy[:, 0], k_m * np.asarray(yaw_signs, dtype=float)])
 
 
-def _fit(u: np.ndarray, d: np.ndarray, f_max: float) -> np.ndarray:
-    """Largest ``s ∈ [0, 1]`` with ``0 ≤ u + s d ≤ f_max`` for every rotor (``u`` already inside)."""
-    room = np.where(d > 0.0, f_max - u, u)
-    ratio = np.maximum(room, 0.0) / np.maximum(np.abs(d), 1e-12)
-    return np.minimum(1.0, ratio.min(axis=-1))
-
-
 def mix(wrench: np.ndarray, allocation_inv: np.ndarray, f_max: float) -> np.ndarray:
     """Rotor thrusts ``(..., 4)`` in ``[0, f_max]`` for a wrench ``[f, Mx, My, Mz]`` ``(..., 4)``.
 
@@ -108,35 +107,18 @@ def mix(wrench: np.ndarray, allocation_inv: np.ndarray, f_max: float) -> np.ndar
         allocation_inv: ``(4, 4)`` inverse of :func:`allocation_matrix`.
         f_max: maximum thrust of one rotor (N).
     """
-    share = allocation_inv[:, 0]
-    f = np.clip(wrench[..., 0], 0.0, f_max / share.max())
-    base = f[..., None] * share
-    roll_pitch = wrench[..., 1:3] @ allocation_inv[:, 1:3].T
-    u = base + _fit(base, roll_pitch, f_max)[..., None] * roll_pitch
-    yaw = wrench[..., 3:4] * allocation_inv[:, 3]
-    u = u + _fit(u, yaw, f_max)[..., None] * yaw
-    return np.clip(u, 0.0, f_max)
-
-
-def _quadratic_coefficients(inertia: np.ndarray) -> np.ndarray:
-    """``(9, 3)`` coefficients of ``Ω × JΩ`` on the flattened outer product ``ΩΩᵀ`` (upper triangle used)."""
-    e = np.eye(3)
-    coef = np.zeros((3, 3, 3))
-    for i in range(3):
-        coef[i, i] = gyroscopic(e[i], inertia)
-    for i, j in ((0, 1), (0, 2), (1, 2)):
-        coef[i, j] = gyroscopic(e[i] + e[j], inertia) - coef[i, i] - coef[j, j]
-    return coef.reshape(9, 3)
+    shape, (w,) = _rows((wrench, (4,)))
+    p = kernels.pack_params(None, 0.0, 0.0, None, f_max, allocation_inv=allocation_inv)
+    out = np.empty((len(w), 4))
+    kernels.mix_rows(w, p, out)
+    return out.reshape(*shape, 4)
 
 
 class AttitudeMixer:
-    """Fused batched attitude control + mixer: rotor thrust commands for ``n`` drones in one matmul.
+    """Batched attitude control + mixer: rotor thrust commands for ``n`` drones in one kernel call.
 
-    The moment and the unsaturated mixer are linear in the features
-    ``[vec(R_dᵀR) (9), Ω (3), vec(ΩΩᵀ) (9), f (1)]`` with ``f = T (R_d ẑ)·(R ẑ) = T (R_dᵀR)_22`` (the
-    desired force ``T R_d ẑ`` projected on the current thrust axis), so ``u = features @ G`` with a constant
-    ``(22, 4)`` matrix; the rare saturated step falls back to :func:`mix`. Equal (to rounding) to
-    ``mix([f, attitude_moment(...)], allocation_inv, f_max)``.
+    Equal to ``mix([f, attitude_moment(...)], allocation_inv, f_max)`` with ``f = T (R_d ẑ)·(R ẑ)`` (the
+    desired force ``T R_d ẑ`` projected on the current thrust axis).
 
     Args:
         n: number of drones.
@@ -148,22 +130,12 @@ class AttitudeMixer:
 
     def __init__(self, n: int, inertia: np.ndarray, k_r: np.ndarray, k_omega: np.ndarray,
                  allocation: np.ndarray, f_max: float) -> None:
+        self.n = n
         self.f_max = float(f_max)
         self.allocation_inv = np.linalg.inv(allocation)
-        wrench = np.zeros((22, 4))  # features -> [f, Mx, My, Mz]
-        for axis, (plus, minus) in enumerate(((7, 5), (2, 6), (3, 1))):  # e_R = ½ (A[p] - A[m]), flat A
-            wrench[plus, 1 + axis] = -0.5 * k_r[axis]
-            wrench[minus, 1 + axis] = 0.5 * k_r[axis]
-        wrench[9:12, 1:4] = -np.diag(k_omega)
-        wrench[12:21, 1:4] = _quadratic_coefficients(np.asarray(inertia, dtype=float))
-        wrench[21, 0] = 1.0
-        self._wrench = wrench
-        self._gain = wrench @ self.allocation_inv.T
-        self._features = x = np.zeros((n, 22))
-        self._error = x[:, :9].reshape(n, 3, 3)  # strided views: the products are written in place
-        self._outer = x[:, 12:21].reshape(n, 3, 3)
-        if not (np.shares_memory(self._error, x) and np.shares_memory(self._outer, x)):
-            raise RuntimeError("AttitudeMixer: feature buffers must be views of one array")
+        self.params = kernels.pack_params(inertia, k_r, k_omega, allocation, f_max, self.allocation_inv)
+        """Packed constants of :func:`herdsim.controllers.flight_kernels.pack_params`."""
+        self._wrench = np.zeros((n, 4))
 
     def __call__(self, rot_d_t: np.ndarray, rot: np.ndarray, omega: np.ndarray, thrust: np.ndarray,
                  out: np.ndarray) -> np.ndarray:
@@ -176,16 +148,14 @@ class AttitudeMixer:
             thrust: ``(n,)`` desired collective thrust T along ``R_d ẑ`` (N).
             out: ``(n, 4)`` output buffer.
         """
-        x = self._features
-        np.matmul(rot_d_t, rot, out=self._error)
-        x[:, 9:12] = omega
-        np.einsum("ni,nj->nij", omega, omega, out=self._outer)  # ΩΩᵀ (2× faster than a broadcast here)
-        np.multiply(x[:, 8], thrust, out=x[:, 21])
-        np.matmul(x, self._gain, out=out)
-        if out.min() < 0.0 or out.max() > self.f_max:
-            out[:] = mix(x @ self._wrench, self.allocation_inv, self.f_max)
+        n = self.n
+        kernels.attitude_mix(np.ascontiguousarray(rot_d_t, dtype=float).reshape(n, 9),
+                             np.ascontiguousarray(rot, dtype=float).reshape(n, 9),
+                             np.ascontiguousarray(omega, dtype=float),
+                             np.ascontiguousarray(np.broadcast_to(thrust, (n,)), dtype=float), self.params,
+                             self._wrench, out)
         return out
 
     def wrench(self) -> np.ndarray:
         """``(n, 4)`` ``[f, Mx, My, Mz]`` of the last call (N, N·m), for logging and tests."""
-        return self._features @ self._wrench
+        return self._wrench.copy()

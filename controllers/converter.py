@@ -1,8 +1,9 @@
 """Desired acceleration -> desired attitude and collective thrust (SPEC §9).
 
-World frame ENU (x east, y north, z up), body frame FLU, gravity ``-g ẑ``. Every function is pure numpy and
-written over leading ``...`` dimensions, so one call serves a drone, a swarm ``(n,)`` or a batch
-``(n_envs, n)``.
+World frame ENU (x east, y north, z up), body frame FLU, gravity ``-g ẑ``. Every function is written over leading
+``...`` dimensions, so one call serves a drone, a swarm ``(n,)`` or a batch ``(n_envs, n)``; the converters
+run the compiled row kernels of :mod:`herdsim.controllers.flight_kernels` (one implementation), the
+rotation helpers at the end are numpy.
 
 Two converters share one signature, ``(acc, yaw, mass, g, max_tilt) -> (R_d, thrust)``:
 
@@ -23,11 +24,18 @@ from collections.abc import Callable
 
 import numpy as np
 
+from herdsim.controllers import flight_kernels as kernels
+from herdsim.controllers.flight_kernels import MIN_SPECIFIC_LIFT as MIN_SPECIFIC_LIFT  # public here too
+
 GRAVITY = 9.81
 """Standard gravity used throughout (m/s²)."""
 
-MIN_SPECIFIC_LIFT = 0.05
-"""Floor on the vertical specific force ``a_z + g`` as a fraction of g: keeps ``b3`` upward (no flips)."""
+
+def _broadcast_flat(shape: tuple[int, ...], *values: np.ndarray | float) -> list[np.ndarray]:
+    """Each value broadcast to ``shape`` (plus its own trailing dimensions) and flattened over ``shape``."""
+    size = math.prod(shape)
+    return [np.ascontiguousarray(np.broadcast_to(v, shape + v.shape[len(shape):]), dtype=float)
+            .reshape(size, *v.shape[len(shape):]) for v in values]
 
 
 def limit_tilt(acc: np.ndarray, g: float = GRAVITY, max_tilt: float | None = None) -> np.ndarray:
@@ -44,14 +52,22 @@ def limit_tilt(acc: np.ndarray, g: float = GRAVITY, max_tilt: float | None = Non
     Returns:
         ``(..., 3)`` limited acceleration (a new array).
     """
-    out = np.array(acc, dtype=float)
-    lift = np.maximum(out[..., 2] + g, MIN_SPECIFIC_LIFT * g)
-    out[..., 2] = lift - g
-    if max_tilt is not None:
-        horizontal = np.sqrt(out[..., 0] ** 2 + out[..., 1] ** 2)
-        scale = np.minimum(1.0, lift * math.tan(max_tilt) / np.maximum(horizontal, 1e-300))
-        out[..., :2] *= scale[..., None]
-    return out
+    a = np.asarray(acc, dtype=float)
+    (flat,) = _broadcast_flat(a.shape[:-1], a)
+    out = np.empty_like(flat)
+    kernels.limit_tilt(flat, float(g), kernels.tilt_tangent(max_tilt), out)
+    return out.reshape(a.shape)
+
+
+def _convert(mode: int, acc: np.ndarray, yaw: np.ndarray | float, mass: np.ndarray | float, g: float,
+             max_tilt: float | None) -> tuple[np.ndarray, np.ndarray]:
+    acc = np.asarray(acc, dtype=float)
+    yaw, mass = np.asarray(yaw, dtype=float), np.asarray(mass, dtype=float)
+    shape = np.broadcast_shapes(acc.shape[:-1], yaw.shape, mass.shape)
+    acc, yaw, mass = _broadcast_flat(shape, np.broadcast_to(acc, (*shape, 3)), yaw, mass)
+    rot, thrust = np.empty((len(acc), 9)), np.empty(len(acc))
+    kernels.convert(acc, yaw, mass, float(g), kernels.tilt_tangent(max_tilt), mode, rot, thrust)
+    return rot.reshape(*shape, 3, 3), thrust.reshape(shape)
 
 
 def accel_to_attitude_thrust(acc: np.ndarray, yaw: np.ndarray | float = 0.0, mass: float = 1.0,
@@ -65,28 +81,14 @@ def accel_to_attitude_thrust(acc: np.ndarray, yaw: np.ndarray | float = 0.0, mas
     Args:
         acc: ``(..., 3)`` desired acceleration (m/s², world ENU, gravity excluded).
         yaw: ``(...)`` desired heading ψ (rad, from +x toward +y), broadcast against ``acc[..., 0]``.
-        mass: vehicle mass (kg).
+        mass: vehicle mass (kg), scalar or broadcast like ``yaw``.
         g: gravity (m/s²).
         max_tilt: tilt limit (rad) applied by :func:`limit_tilt`, or None.
 
     Returns:
         ``R_d`` ``(..., 3, 3)`` desired body-to-world rotation and ``thrust`` ``(...)`` collective thrust (N).
     """
-    f = limit_tilt(acc, g, max_tilt)
-    f[..., 2] += g
-    norm = np.sqrt(np.einsum("...i,...i->...", f, f))
-    rot = np.empty((*f.shape, 3))
-    b1, b2, b3 = rot[..., 0], rot[..., 1], rot[..., 2]
-    np.divide(f, norm[..., None], out=b3)
-    c, s = np.cos(yaw), np.sin(yaw)
-    b2[..., 0] = -b3[..., 2] * s  # b3 × (cos ψ, sin ψ, 0), normalised
-    b2[..., 1] = b3[..., 2] * c
-    b2[..., 2] = b3[..., 0] * s - b3[..., 1] * c
-    b2 /= np.sqrt(np.einsum("...i,...i->...", b2, b2))[..., None]
-    b1[..., 0] = b2[..., 1] * b3[..., 2] - b2[..., 2] * b3[..., 1]  # b2 × b3
-    b1[..., 1] = b2[..., 2] * b3[..., 0] - b2[..., 0] * b3[..., 2]
-    b1[..., 2] = b2[..., 0] * b3[..., 1] - b2[..., 1] * b3[..., 0]
-    return rot, mass * norm
+    return _convert(kernels.GEOMETRIC, acc, yaw, mass, g, max_tilt)
 
 
 def paper_attitude_thrust(ux: np.ndarray, uy: np.ndarray, az: np.ndarray | float = 0.0,
@@ -109,38 +111,28 @@ def paper_attitude_thrust(ux: np.ndarray, uy: np.ndarray, az: np.ndarray | float
     Returns:
         ``roll`` φ, ``pitch`` θ (rad) and ``thrust`` m·T (N), each ``(...)``.
     """
-    c, s = np.cos(yaw), np.sin(yaw)
-    ux_b = c * ux + s * uy
-    uy_b = -s * ux + c * uy
-    lift = np.asarray(g + az, dtype=float)
-    specific = np.sqrt(ux_b**2 + uy_b**2 + lift**2)
-    pitch = np.arcsin(ux_b / specific)
-    roll = np.arctan2(-uy_b, lift)
-    return roll, pitch, mass * specific
+    values = [np.asarray(x, dtype=float) for x in (ux, uy, az, yaw)]
+    shape = np.broadcast_shapes(*(v.shape for v in values))
+    flat = _broadcast_flat(shape, *values)
+    roll, pitch, specific = (np.empty(math.prod(shape)) for _ in range(3))
+    kernels.paper_angles(*flat, float(g), roll, pitch, specific)
+    return roll.reshape(shape), pitch.reshape(shape), mass * specific.reshape(shape)
 
 
 def paper_rotation(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray | float = 0.0) -> np.ndarray:
     """``(..., 3, 3)`` rotation ``Rz(ψ) Rx(φ) Ry(θ)`` of the paper's formula (angles in rad)."""
-    roll, pitch, yaw = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (roll, pitch, yaw)))
-    cf, sf, ct, st = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
-    rx_ry = np.empty((*roll.shape, 3, 3))
-    rx_ry[..., 0, :] = np.stack([ct, np.zeros_like(ct), st], -1)
-    rx_ry[..., 1, :] = np.stack([sf * st, cf, -sf * ct], -1)
-    rx_ry[..., 2, :] = np.stack([-cf * st, sf, cf * ct], -1)
-    cp, sp = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
-    rot = rx_ry.copy()
-    rot[..., 0, :] = cp * rx_ry[..., 0, :] - sp * rx_ry[..., 1, :]
-    rot[..., 1, :] = sp * rx_ry[..., 0, :] + cp * rx_ry[..., 1, :]
-    return rot
+    values = [np.asarray(x, dtype=float) for x in (roll, pitch, yaw)]
+    shape = np.broadcast_shapes(*(v.shape for v in values))
+    out = np.empty((math.prod(shape), 9))
+    kernels.paper_rotation(*_broadcast_flat(shape, *values), out)
+    return out.reshape(*shape, 3, 3)
 
 
 def paper_accel_to_attitude_thrust(acc: np.ndarray, yaw: np.ndarray | float = 0.0, mass: float = 1.0,
                                    g: float = GRAVITY,
                                    max_tilt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The paper converter with the signature of :func:`accel_to_attitude_thrust` (same tilt limiting)."""
-    a = limit_tilt(acc, g, max_tilt)
-    roll, pitch, thrust = paper_attitude_thrust(a[..., 0], a[..., 1], a[..., 2], yaw, mass, g)
-    return paper_rotation(roll, pitch, yaw), thrust
+    return _convert(kernels.PAPER, acc, yaw, mass, g, max_tilt)
 
 
 CONVERTERS: dict[str, Callable[..., tuple[np.ndarray, np.ndarray]]] = {
