@@ -9,6 +9,10 @@ the stacked observations). Random drones collide and leave (PettingZoo) or end t
 termination ends it), so the mean number of live drones is shown. "env overhead" is the share of a step
 spent on what the interface adds around the physics and the swarm's communication layer (metric graph,
 negotiation, line-of-sight roles): building observations, computing rewards and packing dicts.
+
+A third table measures the native vector env (``--vector 1x20 16x20 64x20 16x50``): B worlds of N drones
+in one batched core, and the cost per agent-step relative to one world of the same N. ``--json PATH``
+writes every row with named fields.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from herdsim.envs.core import SingleWorldCore
 from herdsim.envs.gym_env import HerdGymEnv
 from herdsim.envs.pettingzoo_env import HerdParallelEnv
 from herdsim.envs.tasks import reward_terms
+from herdsim.envs.vector_env import HerdVectorEnv
 
 APIS = ("parallel", "gym")
 """The interfaces measured: PettingZoo's ``ParallelEnv`` and the stacked Gymnasium env."""
@@ -121,8 +126,9 @@ def overhead(face: Interface, steps: int, policy: Callable[[np.ndarray], np.ndar
         total += time.perf_counter() - start
         ctx = core.context
         start = time.perf_counter()
-        build_observations(core.layout, core.backend.velocities() / core.config.scale, ctx.altitude_error,
-                           core.negotiator.centre, ctx.positions, core.los, core.herding, core.alive)
+        build_observations(core.layout, core.backend.velocities() / core.config.scale,
+                           ctx.altitude_error.reshape(-1), core.negotiator.centre, ctx.positions.reshape(-1, 2),
+                           core.los, core.herding, core.alive)
         reward_terms(ctx, core.config.rewards, core.config.sensing_range)
         extra += time.perf_counter() - start
         obs = face.env.reset()[0] if face.ended(out) else out[0]
@@ -146,6 +152,46 @@ def measure(api: str, backend: str, n: int, seconds: float, control_rate: float)
     return row
 
 
+def measure_vector(backend: str, worlds: int, n: int, seconds: float, control_rate: float) -> dict:
+    """One vector-env row: agent-steps/s of ``worlds × n`` drones under random and scripted actions.
+
+    The native vector env (:class:`~herdsim.envs.vector_env.HerdVectorEnv`) steps every world in one call
+    and resets finished worlds in the same step; an agent-step is one drone that acted in one world-step.
+    """
+    row: dict[str, Any] = {"api": "vector", "backend": backend, "worlds": worlds, "n": n}
+    for name in ("random", "scripted"):
+        envs = HerdVectorEnv(num_envs=worlds, backend=backend, n_drones=n, task="aggregate",
+                             control_rate_hz=control_rate)
+        rng = np.random.default_rng(0)
+        low, high = envs.core.action_low, envs.core.action_high
+        shepherd = ShepherdingPolicy()
+        obs, _ = envs.reset(seed=0)
+        agent_steps, steps, start = 0, 0, time.perf_counter()
+        while time.perf_counter() - start < seconds or steps < 5:
+            if name == "random":
+                actions = rng.uniform(low, high, (worlds, n, low.shape[0])).astype(np.float32)
+            else:
+                actions = shepherd(obs.reshape(worlds * n, -1)).reshape(worlds, n, -1)
+            obs, _, _, _, infos = envs.step(actions)
+            agent_steps += int(infos["acted"].sum())
+            steps += 1
+        elapsed = time.perf_counter() - start
+        row[name], row[f"{name}_ms"] = agent_steps / elapsed, 1e3 * elapsed / steps
+        envs.close()
+    return row
+
+
+def parse_batch(text: str) -> tuple[int, int]:
+    """``"16x20"`` → ``(16, 20)`` (worlds × drones)."""
+    try:
+        worlds, n = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WORLDSxDRONES, e.g. 16x20") from None
+    if worlds < 1 or n < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: need at least 1 world of at least 2 drones")
+    return worlds, n
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="herdsim perf env", description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[10, 50, 200])
@@ -154,7 +200,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--apis", nargs="+", default=list(APIS), choices=APIS)
     parser.add_argument("--seconds", type=float, default=3.0, help="wall time per measurement")
     parser.add_argument("--control-rate", type=float, default=50.0, help="control steps per second (Hz)")
+    parser.add_argument("--vector", type=parse_batch, nargs="*", default=[(1, 20), (16, 20), (64, 20), (16, 50)],
+                        metavar="BxN", help="vector-env rows, worlds x drones (none: skip them)")
+    parser.add_argument("--json", metavar="PATH", help="also write every row, with named fields, to this file")
     args = parser.parse_args(argv)
+    rows: list[dict] = []
     backends = [b for b in args.backends
                 if b == "pointmass" or importlib.util.find_spec("herdsim.envs.quadrotor") is not None]
     print(f"control rate {args.control_rate:g} Hz, task aggregate, one process "
@@ -166,8 +216,31 @@ def main(argv: list[str] | None = None) -> None:
         for n in args.sizes:
             for api in args.apis:
                 r = measure(api, backend, n, args.seconds, args.control_rate)
+                rows.append(r)
                 print(f"| {r['api']} | {r['backend']} | {r['n']} | {r['random']:,.0f} | {r['random_live']:.1f} "
                       f"| {r['scripted']:,.0f} | {r['random_ms']:.2f} | {r['scripted_ms']:.2f} "
                       f"| {100 * r['overhead_random']:.0f} % | {100 * r['overhead_scripted']:.0f} % |",
                       flush=True)
+    vector = [(b, w, n) for b in backends for w, n in args.vector if b == "pointmass" or w == 1]
+    if vector:
+        print("\nNative vector env (`gymnasium.make_vec(..., vectorization_mode=\"vector_entry_point\")`), "
+              "every world stepped in one call; per agent-step relative to 1 world of the same size:\n")
+        print("| backend | worlds × drones | agent-steps/s, random | agent-steps/s, scripted | ms/step random "
+              "| ms/step scripted | cost per agent-step vs 1 world (scripted) |")
+        print("|---|---|---:|---:|---:|---:|---:|")
+        one_world: dict[tuple[str, int], float] = {}  # scripted agent-steps/s of 1 world of n drones
+        for backend, worlds, n in vector:
+            r = measure_vector(backend, worlds, n, args.seconds, args.control_rate)
+            if worlds == 1:
+                one_world[(backend, n)] = r["scripted"]
+            elif (backend, n) not in one_world:
+                one_world[(backend, n)] = measure_vector(backend, 1, n, args.seconds, args.control_rate)["scripted"]
+            r["cost_vs_one_world"] = one_world[(backend, n)] / r["scripted"]
+            rows.append(r)
+            print(f"| {backend} | {worlds} × {n} | {r['random']:,.0f} | {r['scripted']:,.0f} | {r['random_ms']:.2f} "
+                  f"| {r['scripted_ms']:.2f} | {r['cost_vs_one_world']:.2f} |", flush=True)
+    if args.json:
+        from herdsim.envs.io import write_json
 
+        write_json(args.json, {"benchmark": "env", "control_rate_hz": args.control_rate, "rows": rows})
+        print(f"\nwrote {args.json}")
