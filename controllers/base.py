@@ -83,7 +83,11 @@ class SwarmController(Protocol):
 def check_range(owner: str, name: str, value: float, low: float | None = None, high: float | None = None,
                 *, low_open: bool = False, high_open: bool = False) -> None:
     """Raise ``ValueError`` naming ``owner.name``, its value and the allowed range if out of range."""
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    try:  # True is an int to Python, never a number here; an int beyond float range is not finite either
+        ok = ok and math.isfinite(value)
+    except OverflowError:
+        ok = False
     if ok and low is not None:
         ok = value > low if low_open else value >= low
     if ok and high is not None:
@@ -97,7 +101,12 @@ def check_range(owner: str, name: str, value: float, low: float | None = None, h
 
 def check_choice(owner: str, name: str, value: object, choices: tuple) -> None:
     """Raise ``ValueError`` naming ``owner.name`` if ``value`` is not one of ``choices``."""
-    if value not in choices:
+    try:
+        ok = any(isinstance(value, type(c)) and isinstance(value, bool) <= isinstance(c, bool) and value == c
+                 for c in choices)
+    except (TypeError, ValueError):  # arrays and other values without a plain truth value
+        ok = False
+    if not ok:
         raise ValueError(f"{owner}.{name} = {value!r} is invalid: choose one of {', '.join(map(repr, choices))}")
 
 
