@@ -15,10 +15,13 @@ reset restores state and never rebuilds. Drones collide with the floor only (nev
 
 * control rate: altitude PD ``a_z = k_pz (z_ref - z) - k_dz v_z`` and the converter (``"geometric"`` or
   ``"paper"``, :mod:`herdsim.controllers.converter`) give ``R_d`` and the collective thrust T;
-* physics rate, with R and Ω re-read each step: geometric attitude control + mixer
-  (:class:`herdsim.controllers.attitude.AttitudeMixer`) -> rotor commands; first-order motor lag
-  ``f += α (f_cmd - f)``, ``α = 1 - exp(-dt/τ)``; body wrench ``[Σf, Mx, My, Σ ±k_m f]`` rotated to the
-  world frame and written to ``data.xfrc_applied`` in one assignment; optional linear drag ``-c v``.
+* physics rate, with R and Ω re-read each step, one compiled call for all drones
+  (:func:`herdsim.controllers.flight_kernels.physics_step`): geometric attitude control + mixer -> rotor
+  commands; first-order motor lag ``f += α (f_cmd - f)``, ``α = 1 - exp(-dt/τ)``; body wrench
+  ``[Σf, Mx, My, Σ ±k_m f]`` rotated to the world frame and written into the drones' rows of
+  ``data.xfrc_applied``; optional linear drag ``-c v``. The control-rate part is one call too
+  (``flight_kernels.altitude_hold_convert``). The kernels compile on first use (cached on disk; see
+  :func:`herdsim.controllers.flight_kernels.warm_up`).
 
 ``step_attitude`` and ``step_rotor_thrusts`` enter the same physics step lower down (RL action types).
 
@@ -62,9 +65,10 @@ import numpy as np
 from dm_control import mjcf
 
 from herdsim.assets import asset_path
-from herdsim.controllers.attitude import AttitudeMixer, allocation_matrix, pd_gains
+from herdsim.controllers import flight_kernels
+from herdsim.controllers.attitude import allocation_matrix, pd_gains
 from herdsim.controllers.base import check_choice, check_range
-from herdsim.controllers.converter import GRAVITY, euler_to_matrix, get_converter, quat_to_matrix
+from herdsim.controllers.converter import GRAVITY, euler_to_matrix, quat_to_matrix
 from herdsim.envs.io import write_text
 
 log = logging.getLogger(__name__)
@@ -400,13 +404,16 @@ class QuadrotorSwarm:
         k_r, k_omega = pd_gains(np.diag(self.inertia), [c.attitude_omega_n, c.attitude_omega_n, c.yaw_omega_n],
                                 c.attitude_zeta)
         self.attitude_gains = (k_r, k_omega)
-        self._mixer = AttitudeMixer(n, self.inertia, k_r, k_omega, self.allocation, self.max_rotor_thrust)
-        self._convert = get_converter(c.converter)
-        self._alpha = motor_alpha(c.physics_dt, c.motor_time_constant)
-        body_wrench = np.zeros((4, 3, 2))  # rotor thrusts -> body [force | moment] columns
-        body_wrench[:, 2, 0] = 1.0
-        body_wrench[:, :, 1] = self.allocation[1:].T
-        self._body_wrench_map = body_wrench.reshape(4, 6)
+        # The flight kernels' constants and per-drone arrays (flat over drones, indexed into MjData).
+        self._params = flight_kernels.pack_params(self.inertia, k_r, k_omega, self.allocation, self.max_rotor_thrust)
+        self._mode = flight_kernels.MODES[c.converter]
+        self._tan_tilt = flight_kernels.tilt_tangent(c.max_tilt)
+        self._gains = (float(c.k_pz), float(c.k_dz), float(c.drag_coefficient))
+        self._alpha = np.full(n, motor_alpha(c.physics_dt, c.motor_time_constant))
+        self._nominal_mass = np.full(n, self.mass)
+        self._body_index = bodies.astype(np.int64)
+        self._qpos_index = m.jnt_qposadr[joints].astype(np.int64)
+        self._dof_index = m.jnt_dofadr[joints].astype(np.int64)
         self._contact_bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
         # Views into MjData (fixed buffers, never reallocated) and preallocated work arrays.
@@ -414,21 +421,19 @@ class QuadrotorSwarm:
         self._qvel = d.qvel[v0:v0 + 6 * n].reshape(n, 6)
         self._xmat = d.xmat[b0:b0 + n].reshape(n, 3, 3)
         self._omega = self._qvel[:, 3:]
-        self._xfrc = d.xfrc_applied[b0:b0 + n].reshape(n, 2, 3)
-        self._xfrc_columns = self._xfrc.transpose(0, 2, 1)  # (n, 3, 2): world [force | torque] columns
+        self._mj = (d.qpos, d.qvel, d.xmat, d.xfrc_applied)  # whole MjData arrays, as the kernels index them
         self._rot_d_t = np.zeros((n, 3, 3))
+        self._rot_d_t_rows = self._rot_d_t.reshape(n, 9)  # the same buffer, row-major R_dᵀ per drone
         self._thrust_des = np.zeros(n)
         self._command = np.zeros((n, 4))
         self._thrust = np.zeros((n, 4))
-        self._work = np.zeros((n, 4))
-        self._wrench = np.zeros((n, 3, 2))
-        self._wrench_flat = self._wrench.reshape(n, 6)
-        self._drag = np.zeros((n, 3))
-        self._force = self._xfrc[:, 0]  # (n, 3) world forces (view)
+        self._z_ref = np.zeros(n)
+        self._yaw_ref = np.zeros(n)
         self._external: np.ndarray | None = None
+        self._no_external = np.zeros((n, 3))
         self._motor_on = np.ones(n, dtype=bool)
         self._thrust_scale: np.ndarray | None = None  # (n, 4) rotor thrust gains of the vehicle parameters
-        self._rotor_gain: np.ndarray | None = None  # thrust scale with cut motors zeroed; None: all nominal
+        self._rotor_gain = np.ones((n, 4))  # thrust scale with cut motors zeroed
         self._addresses = {mujoco.mjtWarning.mjWARN_BADQPOS: (q0, 7), mujoco.mjtWarning.mjWARN_BADQVEL: (v0, 6),
                            mujoco.mjtWarning.mjWARN_BADQACC: (v0, 6)}  # warning -> (first address, per drone)
         self._warnings = d.warning.number  # live view of MuJoCo's warning counters
@@ -534,18 +539,13 @@ class QuadrotorSwarm:
         mujoco.mj_setConst(m, mujoco.MjData(m))  # derived constants (invweight, subtree mass); own data kept
         self._thrust_scale = scale
         c = self.config
-        self._alpha = (motor_alpha(c.physics_dt, c.motor_time_constant) if tau is None
-                       else motor_alpha(c.physics_dt, tau)[:, None])  # float, or (n, 1) per drone
+        self._alpha[:] = motor_alpha(c.physics_dt, c.motor_time_constant if tau is None else tau)  # (n,)
         self._update_gain()
 
     def _update_gain(self) -> None:
-        """Rotor gains = thrust scale with cut motors zeroed; None when every rotor is nominal and on."""
-        if self._thrust_scale is None and self._motor_on.all():
-            self._rotor_gain = None
-            return
-        gain = np.ones((self.n, 4)) if self._thrust_scale is None else self._thrust_scale.copy()
-        gain[~self._motor_on] = 0.0
-        self._rotor_gain = gain
+        """Rotor gains ``(n, 4)`` = thrust scale (1 when nominal) with cut motors zeroed."""
+        self._rotor_gain[:] = 1.0 if self._thrust_scale is None else self._thrust_scale
+        self._rotor_gain[~self._motor_on] = 0.0
 
     def reset(self, positions: np.ndarray, yaw: np.ndarray | float = 0.0, airborne: bool = True) -> None:
         """Restore the swarm to rest at ``positions`` (state reset; the model is never rebuilt).
@@ -588,15 +588,17 @@ class QuadrotorSwarm:
             z_ref: ``(n,)`` or scalar altitude reference (m); altitude hold gives ``a_z``.
             yaw_ref: ``(n,)`` or scalar heading (rad).
         """
-        n, c = self.n, self.config
+        n = self.n
         acc_xy = _real_array("acc_xy", acc_xy, ((n, 2),))
-        z_ref = _real_array("z_ref", z_ref, ((), (n,)))
-        yaw_ref = _real_array("yaw_ref", yaw_ref, ((), (n,)))
-        acc = np.empty((n, 3))
-        acc[:, :2] = acc_xy
-        acc[:, 2] = c.k_pz * (z_ref - self._qpos[:, 2]) - c.k_dz * self._qvel[:, 2]
-        rot_d, thrust = self._convert(acc, yaw_ref, self.mass, GRAVITY, c.max_tilt)
-        self._run_attitude(rot_d, thrust)
+        self._z_ref[:] = _real_array("z_ref", z_ref, ((), (n,)))
+        self._yaw_ref[:] = _real_array("yaw_ref", yaw_ref, ((), (n,)))
+        qpos, qvel, _, _ = self._mj
+        k_pz, k_dz, _ = self._gains
+        flight_kernels.altitude_hold_convert(qpos, qvel, self._qpos_index, self._dof_index,
+                                             np.ascontiguousarray(acc_xy), self._z_ref, self._yaw_ref,
+                                             self._nominal_mass, k_pz, k_dz, GRAVITY, self._tan_tilt, self._mode,
+                                             self._rot_d_t_rows, self._thrust_des)
+        self._physics_steps(attitude=True)
 
     def step_attitude(self, attitude: np.ndarray, thrust: np.ndarray) -> None:
         """One control step tracking attitudes with a collective thrust.
@@ -622,8 +624,7 @@ class QuadrotorSwarm:
         """One control step with rotor thrust commands ``(n, 4)`` (N, clipped to ``[0, max_rotor_thrust]``)."""
         thrust = _real_array("thrust", thrust, ((self.n, 4),))
         np.clip(thrust, 0.0, self.max_rotor_thrust, out=self._command)
-        if self._rotor_gain is not None:
-            self._command *= self._rotor_gain
+        self._command *= self._rotor_gain
         self._physics_steps(attitude=False)
 
     # --- the physics step (shared by all action types) -------------------------------------------------
@@ -640,7 +641,8 @@ class QuadrotorSwarm:
         """
         if not self.config.floor_contact:
             return
-        ahead = self._qpos[:, 2].min() + min(self._qvel[:, 2].min(), 0.0) * (2.0 * self.control_dt)
+        qpos, qvel, _, _ = self._mj
+        ahead = flight_kernels.lowest_ahead(qpos, qvel, self._qpos_index, self._dof_index, 2.0 * self.control_dt)
         near = bool(ahead < self._contact_height)
         if near != self._contacts_on:
             flags = self.model.opt.disableflags
@@ -663,27 +665,14 @@ class QuadrotorSwarm:
         np.copyto(command0, self._command)
         time0 = d.time
         integrate, refresh = self._integrate
-        mixer, rot_d_t, rot, omega, thrust_des = self._mixer, self._rot_d_t, self._xmat, self._omega, self._thrust_des
-        command, thrust, work, alpha = self._command, self._thrust, self._work, self._alpha
-        body_map, wrench, wrench_flat, xfrc_columns = (self._body_wrench_map, self._wrench, self._wrench_flat,
-                                                       self._xfrc_columns)
-        drag = self.config.drag_coefficient
-        gain, external, force = self._rotor_gain, self._external, self._force
+        step = flight_kernels.physics_step
+        _, qvel, xmat, xfrc = self._mj
+        external = self._no_external if self._external is None else self._external
+        args = (xmat, qvel, xfrc, self._body_index, self._dof_index, self._rot_d_t_rows, self._thrust_des,
+                self._command, self._thrust, self._rotor_gain, self._alpha, external, self._params, attitude,
+                self._gains[2], self._external is not None)
         for _ in range(self.n_substeps):
-            if attitude:
-                mixer(rot_d_t, rot, omega, thrust_des, out=command)
-                if gain is not None:
-                    command *= gain
-            np.subtract(command, thrust, out=work)
-            work *= alpha
-            thrust += work
-            np.matmul(thrust, body_map, out=wrench_flat)
-            np.matmul(rot, wrench, out=xfrc_columns)
-            if drag > 0.0:
-                np.multiply(self._qvel[:, :3], -drag, out=self._drag)
-                force += self._drag
-            if external is not None:
-                force += external
+            step(*args)
             integrate(m, d)
             refresh(m, d)
         warnings, (i, j, k) = self._warnings, self._divergence
