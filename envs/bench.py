@@ -300,7 +300,10 @@ class Grid:
             object.__setattr__(self, name, value)
         _check_cell_count(owner, self.n_cells, "the grid")
         for policy in self.policies:
-            check_policy_name(policy)
+            try:
+                check_policy_name(policy)
+            except (ValueError, FileNotFoundError) as err:
+                raise type(err)(f"{owner}.policies: {err}") from None
         for task in self.tasks:
             check_choice(owner, "tasks", task, tuple(TASKS))
         for scenario in self.scenarios:

@@ -186,7 +186,8 @@ def resolve(args: argparse.Namespace) -> tuple[Grid, dict[str, Any]]:
             check_settings(settings)
             return Grid.from_mapping(values), settings
     except UserInputError as err:  # name the file when the option at fault came from it
-        if any(re.search(rf"\b{re.escape(name)}\b", str(err)) for name in from_file):
+        text = str(err)
+        if any(repr(name) in text or re.search(rf"(?<!\w){re.escape(name)}(?!\w)", text) for name in from_file):
             raise UserInputError(f"configuration file {str(args.config)!r}: {err}") from err
         raise
 
