@@ -383,7 +383,7 @@ def physics_step(xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t, thrust_des, comma
 
 
 # --- compilation ----------------------------------------------------------------------------------------
-FLIGHT_KERNELS = (altitude_hold_convert, physics_step)
+FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, physics_step)
 """The kernels a flight calls every step (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -410,6 +410,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     p = np.zeros(N_PARAMS)
     altitude_hold_convert(np.zeros(7), np.zeros(6), one, one, np.zeros((1, 2)), np.zeros(1), np.zeros(1), np.ones(1),
                           1.0, 1.0, 9.81, 1.0, GEOMETRIC, rot.copy(), np.zeros(1))
+    lowest_ahead(np.zeros(7), np.zeros(6), one, one, 1.0)
     physics_step(rot.copy(), np.zeros(6), np.zeros((1, 6)), one, one, rot.copy(), np.zeros(1), np.zeros((1, 4)),
                  np.zeros((1, 4)), np.ones((1, 4)), np.ones(1), np.zeros((1, 3)), p, True, 0.0, False)
     return time.perf_counter() - start
