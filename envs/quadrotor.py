@@ -111,18 +111,27 @@ class SimulationUnstable(RuntimeError):
         self.reason = reason
 
 
+MAX_DRONES = 2000
+"""Most quadrotors in one MuJoCo world (composing and compiling the scene grows with n)."""
+MIN_PHYSICS_DT = 1e-4
+"""Smallest MuJoCo timestep, s (10 kHz)."""
+MAX_SUBSTEPS = 1000
+"""Most physics steps per control step (``control_dt / physics_dt``)."""
+
+
 @dataclass(frozen=True)
 class FlightConfig:
     """Quadrotor physics and low-level flight control (SI units)."""
 
     n_drones: int = 50
-    """Number of quadrotors."""
+    """Number of quadrotors, in [1, MAX_DRONES]."""
     physics_dt: float = 0.005
-    """MuJoCo timestep (s); the attitude loop runs at this rate."""
+    """MuJoCo timestep (s), in [MIN_PHYSICS_DT, 0.05]; the attitude loop runs at this rate."""
     integrator: str = "euler"
     """MuJoCo integrator: 'euler' (semi-implicit), 'implicitfast' or 'rk4'."""
     control_dt: float = 0.02
-    """Control step (s): swarm law, altitude hold and converter rate; an integer multiple of physics_dt."""
+    """Control step (s): swarm law, altitude hold and converter rate; an integer multiple of physics_dt, at
+    most MAX_SUBSTEPS of them, and at most 1 s."""
     motor_time_constant: float = 0.03
     """First-order rotor thrust lag τ (s); 0 means instantaneous rotors."""
     thrust_to_weight: float = 3.0
@@ -150,15 +159,21 @@ class FlightConfig:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        if not isinstance(self.n_drones, (int, np.integer)) or self.n_drones < 1:
-            raise ValueError(f"{owner}.n_drones = {self.n_drones!r} is invalid: it must be an integer >= 1")
-        check_range(owner, "physics_dt", self.physics_dt, 0.0, 0.05, low_open=True)
+        if (isinstance(self.n_drones, bool) or not isinstance(self.n_drones, (int, np.integer))
+                or not 1 <= self.n_drones <= MAX_DRONES):
+            raise ValueError(f"{owner}.n_drones = {self.n_drones!r} is invalid: it must be an integer >= 1 "
+                             f"and <= {MAX_DRONES}")
+        check_range(owner, "physics_dt", self.physics_dt, MIN_PHYSICS_DT, 0.05)
         check_choice(owner, "integrator", self.integrator, tuple(INTEGRATORS))
         check_range(owner, "control_dt", self.control_dt, self.physics_dt, 1.0)
         ratio = self.control_dt / self.physics_dt
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise ValueError(f"{owner}.control_dt = {self.control_dt!r} is invalid: it must be an integer "
                              f"multiple of physics_dt = {self.physics_dt!r} (ratio {ratio:.6g})")
+        if round(ratio) > MAX_SUBSTEPS:
+            raise ValueError(f"{owner}.control_dt = {self.control_dt!r} is invalid: it gives {round(ratio)} physics "
+                             f"steps of physics_dt = {self.physics_dt!r} per control step; the most is "
+                             f"{MAX_SUBSTEPS} (range [physics_dt, {MAX_SUBSTEPS} physics_dt])")
         check_range(owner, "motor_time_constant", self.motor_time_constant, 0.0, 1.0)
         check_range(owner, "thrust_to_weight", self.thrust_to_weight, 1.0, 20.0, low_open=True)
         check_range(owner, "drag_coefficient", self.drag_coefficient, 0.0)
@@ -169,6 +184,9 @@ class FlightConfig:
         check_range(owner, "attitude_zeta", self.attitude_zeta, 0.0, low_open=True)
         check_range(owner, "max_tilt", self.max_tilt, 0.0, math.radians(80.0), low_open=True)
         check_choice(owner, "converter", self.converter, ("geometric", "paper"))
+        for name in ("floor_contact", "sensors"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{owner}.{name} = {getattr(self, name)!r} is invalid: it must be True or False")
 
     @property
     def n_substeps(self) -> int:
@@ -544,11 +562,13 @@ class QuadrotorSwarm:
                 below ``rest_height`` are raised to it.
             yaw: ``(n,)`` or scalar heading (rad).
             airborne: rotors at hover thrust and the attitude target level (hovering), else rotors stopped.
+
+        Raises:
+            ValueError: positions not ``(n, 3)``, yaw neither a scalar nor ``(n,)``, a non-real dtype, or NaN /
+                inf (the message names the drones' rows); nothing is changed.
         """
-        p = np.array(positions, dtype=float)
-        if p.shape != (self.n, 3):
-            raise ValueError(f"positions must be ({self.n}, 3), got {p.shape}")
-        yaw = np.broadcast_to(np.asarray(yaw, dtype=float), (self.n,))
+        p = np.array(_real_array("positions", positions, ((self.n, 3),)), dtype=float)  # a NaN row: named, no change
+        yaw = np.broadcast_to(np.asarray(_real_array("yaw", yaw, ((), (self.n,))), dtype=float), (self.n,))
         mujoco.mj_resetData(self.model, self.data)
         if not airborne:
             p[:, 2] = np.maximum(p[:, 2], self.rest_height)
