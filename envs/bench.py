@@ -467,6 +467,7 @@ def check_policy_name(name: str) -> None:
         path = Path(name[len(LEARNED_PREFIX):])
         if not path.is_file():
             raise FileNotFoundError(f"policy {name!r}: no checkpoint at {str(path)!r}")
+        _learned(name)  # torch is there to load it
         return
     if name not in BASE_POLICIES:
         raise ValueError(f"unknown policy {name!r}: choose one of {', '.join(BASE_POLICIES)} "
@@ -866,6 +867,8 @@ def run_grid(
     from tqdm import tqdm
 
     check_workers(workers)
+    if ray:
+        _import_ray()  # a missing Ray is reported before any file is made
     hold_after = _hold_after()
     cells = grid.cells()
     with ResultStore(out, grid, meta, force=force) as store:
@@ -991,12 +994,17 @@ def _die_with_parent(parent: int, period: float = 0.5, pdeathsig: bool = True) -
     threading.Thread(target=watch, name="herdsim-parent-watch", daemon=True).start()
 
 
-def _execute_ray(cells: Sequence[Cell], options: EpisodeOptions, address: str | None,
-                 init: dict[str, Any]) -> Iterator[dict[str, Any]]:
+def _import_ray():
     try:
         import ray
     except ImportError as err:
         raise MissingDependencyError("--ray needs Ray: pip install 'herdsim[ray]' (or pip install ray)") from err
+    return ray
+
+
+def _execute_ray(cells: Sequence[Cell], options: EpisodeOptions, address: str | None,
+                 init: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    ray = _import_ray()
     if not ray.is_initialized():
         ray.init(address=address, **init)
     remote = ray.remote(num_cpus=1)(run_cell)

@@ -16,10 +16,11 @@ each sub-command validates its options at its boundary and raises :class:`UserEr
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import NoReturn
 
 from herdsim.envs.io import MissingDependencyError, UserInputError
@@ -57,15 +58,50 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@contextlib.contextmanager
+def command_logging(verbose: bool) -> Iterator[None]:
+    """For the command's duration, herdsim's own messages to stderr, INFO and up (DEBUG with ``-v``).
+
+    Set on the ``herdsim`` logger, not the root: a library imported by a sub-command may already have given
+    the root logger a handler, which would make ``logging.basicConfig`` do nothing and hide every message.
+    The logger is restored afterwards (``main`` may run more than once in one process, as in the tests)."""
+    logger = logging.getLogger("herdsim")
+    saved = logger.level, logger.propagate
+    handler = _StderrHandler()
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    logger.setLevel(logging.DEBUG if verbose else logging.INFO)
+    logger.addHandler(handler)
+    logger.propagate = False
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(saved[0])
+        logger.propagate = saved[1]
+
+
+class _StderrHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stderr`` is at the time of each message (main() may run more than once in
+    one process, each time with another stderr)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as stop:  # --help (0), or a usage error already reported in one line (2)
         return int(stop.code or 0)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(message)s")
     try:
-        return int(importlib.import_module(args._module).run(args) or 0)
+        with command_logging(args.verbose):
+            return int(importlib.import_module(args._module).run(args) or 0)
     except (UserInputError, MissingDependencyError, OSError) as err:
         if args.verbose:
             raise

@@ -13,6 +13,9 @@ from the saved runs at the end.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import hashlib
+import json
 import logging
 import math
 import time
@@ -94,10 +97,18 @@ def check_args(args: argparse.Namespace) -> None:
         raise UserInputError(f"--seconds {args.seconds:g} is invalid: give a duration in s > 0")
 
 
-def run_options(case: str, method: str, duration: float, args: argparse.Namespace) -> dict:
-    """What makes a run: the options stored with it and compared on a resume."""
-    return {"case": case, "method": method, "seed": int(args.seed), "seconds": float(duration),
-            "dt": float(args.dt)}
+def run_options(case: str, method: str, duration: float, args: argparse.Namespace, scenario=None) -> dict:
+    """What makes a run: the options stored with it and compared on a resume (the flags, the law's
+    parameters, and a digest of the start layout, so a changed default or layout generator shows too)."""
+    options = {"case": case, "method": method, "seed": int(args.seed), "seconds": float(duration),
+               "dt": float(args.dt)}
+    params = getattr(make_controller(method), "params", None)
+    if dataclasses.is_dataclass(params):
+        options["controller"] = json.loads(json.dumps(dataclasses.asdict(params), default=repr))
+    if scenario is not None:
+        digest = hashlib.sha256(np.ascontiguousarray(scenario.positions, dtype=float).tobytes())
+        options["start"] = digest.hexdigest()[:16]
+    return options
 
 
 def load_run(path: Path) -> Trajectory:
@@ -115,11 +126,19 @@ def load_run(path: Path) -> Trajectory:
                              "every run") from None
 
 
-def _format_options(options: object) -> str:
+FLAG_OPTIONS = ("seed", "seconds", "dt")
+
+
+def _format_options(options: object, other: dict) -> str:
+    """The flags of ``options``, and which of its other parts differ from ``other``."""
     if not isinstance(options, dict):
         return "unrecorded options (an older herdsim)"
-    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in options.items()
-                     if k in ("seed", "seconds", "dt"))
+    text = ", ".join(f"{k}={options[k]:g}" if isinstance(options[k], float) else f"{k}={options[k]}"
+                     for k in FLAG_OPTIONS if k in options)
+    names = {"controller": "other controller parameters", "start": "another start layout"}
+    differ = [names.get(k, k) for k in sorted(set(options) | set(other)) if k not in FLAG_OPTIONS
+              and options.get(k) != other.get(k)]
+    return text + "".join(f", {d}" for d in differ)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -131,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
         if round(duration / args.dt) > MAX_STEPS:
             raise UserInputError(f"{case}: {duration:g} s at --dt {args.dt:g} is {round(duration / args.dt)} steps, "
                                  f"more than {MAX_STEPS}: give a larger --dt or a shorter --seconds")
-        plan.append((case, method, scenario, duration, run_options(case, method, duration, args)))
+        plan.append((case, method, scenario, duration, run_options(case, method, duration, args, scenario)))
     out = ensure_writable_dir(args.out)
     runs_dir = ensure_writable_dir(out / "runs")
     stored: dict[tuple[str, str], Trajectory] = {}
@@ -142,9 +161,9 @@ def run(args: argparse.Namespace) -> int:
         traj = load_run(path)
         made = traj.info.get("options")
         if made != options:
-            raise UserInputError(f"{str(path)!r} was made with {_format_options(made)}, not "
-                                 f"{_format_options(options)}: choose another --out, pass the same options, or "
-                                 "pass --force to rerun every run")
+            raise UserInputError(f"{str(path)!r} was made with {_format_options(made, options)}, not "
+                                 f"{_format_options(options, options)}: "
+                                 "choose another --out, pass the same options, or pass --force to rerun every run")
         stored[case, method] = traj
     rows: list[dict] = []
     for case, method, scenario, duration, options in plan:

@@ -5,6 +5,7 @@ reported in one line with exit status 2, the files left as they were."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import os
 import pickle
@@ -124,8 +125,10 @@ def test_repro_reuses_only_the_same_options_and_force_reruns(repro_done, tmp_pat
     out = tmp_path / "rp"
     shutil.copytree(repro_done, out)
     run = (out / "runs" / "case1__shepherding.npz").read_bytes()
+    capsys.readouterr()
     assert main([*REPRO, "--seconds", "1", "--out", str(out)]) == 0  # the same options: reused
     assert (out / "runs" / "case1__shepherding.npz").read_bytes() == run
+    assert "already done" in capsys.readouterr().err  # and said so (herdsim's INFO messages reach stderr)
     assert repro_m2(out) == repro_m2(repro_done)
     assert main([*REPRO, "--seconds", "1", "--seed", "3", "--force", "--out", str(out)]) == 0
     fresh = tmp_path / "fresh"
@@ -214,15 +217,16 @@ def bench_grid() -> Grid:
 
 
 @needs_proc
-def test_sigterm_stops_the_workers_keeps_the_rows_and_says_so(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_stops_the_workers_keeps_the_rows_and_says_so(tmp_path, signum):
     out = tmp_path / "bench"
     proc = start_bench(out, hold_after=2)
     wait_for_rows(proc, out / "results.csv", 2)
     kids = children(proc.pid)
     assert len(kids) >= 2  # the pool's workers (and the resource tracker)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     _, stderr = proc.communicate()
-    assert proc.returncode == 128 + signal.SIGTERM
+    assert proc.returncode == 128 + signum
     lines = [line for line in stderr.splitlines() if line.strip()]
     assert lines == ["herdsim bench: interrupted, 2 cells kept, rerun to resume"], stderr
     assert wait_until_gone(kids) == []
@@ -279,6 +283,15 @@ def test_failed_validation_writes_nothing(tmp_path, capsys):
     assert not out.exists()
     with pytest.raises(ValueError, match="workers"):
         run_grid(Grid(policies=("idle",), sizes=(4,), seeds=(0,)), out, workers=0, progress=False)
+    assert not (out / "results.csv").exists()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="checks the message for a missing Ray")
+def test_a_missing_ray_is_reported_before_any_file(tmp_path, capsys):
+    out = tmp_path / "b"
+    code, err = cli(["bench", "--policies", "idle", "--sizes", "4", "--seeds", "0", "--ray", "--out", str(out)],
+                    capsys)
+    assert code == 2 and len(err) == 1 and "pip install" in err[0], err
     assert not (out / "results.csv").exists()
 
 
