@@ -243,11 +243,20 @@ class MuJoCoBackend:
         self._airborne = np.full(self.n, airborne)
 
     def reset_worlds(self, rows: np.ndarray, positions: np.ndarray, rngs: list[np.random.Generator]) -> None:
-        """Start the drones ``rows`` (all of them: one world per MuJoCo model for now) at ``(n, 3)``
-        positions, drawing the vehicles and the wind from ``rngs[0]``."""
-        if len(rngs) != 1 or np.asarray(rows).size != self.n:
-            raise ValueError("the MuJoCo backend resets its one world as a whole (n_worlds = 1)")
-        self.reset(positions, rngs[0])
+        """Start drones ``rows`` ((k,) int: whole worlds, world-major) at rest at ``(k, 3)`` positions; the
+        other drones fly on untouched. Resetting every drone is :meth:`reset` (vehicles and wind drawn from
+        ``rngs[0]``, one world); a part of a batch restarts those drones in the shared model."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if rows.size == self.n and len(rngs) == 1:
+            self.reset(positions, rngs[0])
+            return
+        if self.vehicles is not None or self.wind is not None:
+            raise ValueError("wind and vehicle randomisation need one world per MuJoCo model (n_worlds = 1)")
+        positions = np.asarray(positions, dtype=float)
+        airborne = bool(positions[:, 2].min() > self.ground + self.AIRBORNE_HEIGHT)
+        self.swarm.reset_drones(rows, positions, yaw=0.0, airborne=airborne)
+        self._frozen[rows] = False
+        self._airborne[rows] = airborne
 
     def positions(self) -> np.ndarray:
         return self.swarm.positions()
@@ -314,9 +323,27 @@ class MuJoCoBackend:
             if self._renderer is not None:
                 self._renderer.close()
             self._renderer = SwarmRenderer(self.swarm.model, width, height)
-        p = self.swarm.positions()
-        shown = p[~self._frozen] if (~self._frozen).any() else p
-        return self._renderer.render(self.swarm.data, self._renderer.tracking_camera(shown))
+        rows = slice(None) if rows is None else rows  # one world of a batch: the other worlds' drones hidden
+        p, live = self.swarm.positions()[rows], ~self._frozen[rows]
+        shown = p[live] if live.any() else p
+        model = self.swarm.model
+        hidden = self._geoms_outside(rows)
+        alpha = model.geom_rgba[hidden, 3].copy()
+        model.geom_rgba[hidden, 3] = 0.0
+        try:
+            return self._renderer.render(self.swarm.data, self._renderer.tracking_camera(shown))
+        finally:
+            model.geom_rgba[hidden, 3] = alpha
+
+    def _geoms_outside(self, rows: slice) -> np.ndarray:
+        """Indices of the geoms of drones outside ``rows`` (worlds not shown share the model's space)."""
+        model = self.swarm.model
+        owner = np.full(model.nbody, -1)
+        owner[self.swarm.body_ids] = np.arange(self.n)
+        drone = owner[model.body_rootid[model.geom_bodyid]]  # -1: scene geoms
+        inside = np.zeros(self.n, dtype=bool)
+        inside[rows] = True
+        return np.flatnonzero((drone >= 0) & ~inside[np.maximum(drone, 0)])
 
     def close(self) -> None:
         if self._renderer is not None:

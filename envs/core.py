@@ -21,9 +21,14 @@ Order of one step (this makes the scripted shepherding policy, reading only obse
 as :class:`~herdsim.controllers.shepherding.ShepherdingController` does from the full state): the
 observation at time t already contains the negotiation step from t to t + dt over the graph at t.
 
+Backends: point masses hold every world in one array; MuJoCo puts every world's quadrotors in one compiled
+model. Drone-drone contacts are off, so worlds share one coordinate frame without touching (a world at
+the origin is exactly the one-world simulation: bit for bit in free flight, to the constraint solver's
+tolerance while drones stand on the floor); rendering shows one chosen world and hides the others.
+
 Robustness: ``failures`` work in every world (drawn from each world's generator). The lossy radio
-(``comms``) and noisy sensing (``sensing``) draw from one generator per episode and are available with
-``n_worlds = 1``; with more worlds the core refuses them (``ValueError``).
+(``comms``), noisy sensing (``sensing``), wind and vehicle randomisation draw from one generator per
+episode and are available with ``n_worlds = 1``; with more worlds the core refuses them (``ValueError``).
 """
 
 from __future__ import annotations
@@ -65,9 +70,14 @@ def make_backend(config: SwarmEnvConfig, n_worlds: int = 1) -> Backend:
     total = n_worlds * config.n_drones
     if config.backend == "pointmass":
         return PointMassBackend(total, config.control_dt, config.max_acceleration * config.scale)
-    if n_worlds != 1:
-        raise ValueError(f"n_worlds = {n_worlds} is not available on backend='mujoco' yet: use n_worlds=1")
     from herdsim.envs.backends import MuJoCoBackend
+    from herdsim.envs.quadrotor import MAX_DRONES
+
+    if n_worlds > 1 and (config.wind is not None or config.vehicles is not None):
+        raise ValueError(f"wind and vehicles draw per MuJoCo model and need n_worlds=1 (got n_worlds = {n_worlds})")
+    if total > MAX_DRONES:
+        raise ValueError(f"n_worlds × n_drones = {total} MuJoCo drones is more than one model holds "
+                         f"({MAX_DRONES}): use fewer worlds or drones")
 
     return MuJoCoBackend(total, config.control_dt, config.max_acceleration * config.scale,
                          config.flight, wind=config.wind, vehicles=config.vehicles)
@@ -348,8 +358,7 @@ class SwarmCore:
     def step(self, actions: np.ndarray) -> StepResult:
         """Advance every world one control step under ``(n_worlds, n, act_dim)`` actions (clipped to the
         bounds; rows of dead drones ignored). Bad actions raise ``ValueError`` and change nothing."""
-        if self.episodes is None:
-            raise RuntimeError("SwarmCore.step called before reset()")
+        self._require_episodes("step")
         ended = [w for w, reason in enumerate(self._ended) if reason is not None]
         if ended:
             raise RuntimeError(f"the episode of world(s) {ended[:10]} ended ({self._ended[ended[0]]}); "
@@ -506,6 +515,7 @@ class SwarmCore:
 
     def metrics(self, world: int = 0) -> dict[str, float]:
         """``metrics.snapshot`` of the live drones of ``world`` now; undefined (NaN) entries are left out."""
+        self._require_episodes("metrics")
         live = self.alive[world]
         episode = self.episodes.worlds[world]
         positions, velocities = self.positions[world, :, :2], self.velocities[world, :, :2]
@@ -530,6 +540,7 @@ class SwarmCore:
         v (3), z − z_ref (1), p̂ − p (2), v̂ − v (2), alive (1); then the target velocity v_c (2) and the
         elapsed fraction of the episode (1). c, v_c: the task's target centre (aggregate: the live centroid).
         """
+        self._require_episodes("state")
         b, n = self.n_worlds, self.n
         p_c, v_c = self.task.target(self.time, self.episodes, self.positions[..., :2], self.alive)
         centre = self.negotiator.centre
@@ -561,6 +572,7 @@ class SwarmCore:
             measured: with ``sensing``, give each drone's own measured position and velocity (those of
                 the current observation) instead of the true ones.
         """
+        self._require_episodes("view")
         positions, velocities = self.positions[world, :, :2], self.velocities[world, :, :2]
         if measured and self._measured is not None:
             positions, velocities = self._measured
@@ -583,6 +595,10 @@ class SwarmCore:
 
     def close(self) -> None:
         self.backend.close()
+
+    def _require_episodes(self, what: str) -> None:
+        if self.episodes is None:
+            raise RuntimeError(f"SwarmCore.{what}() called before reset()")
 
 
 class SingleWorldCore:

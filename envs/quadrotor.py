@@ -570,18 +570,48 @@ class QuadrotorSwarm:
         p = np.array(_real_array("positions", positions, ((self.n, 3),)), dtype=float)  # a NaN row: named, no change
         yaw = np.broadcast_to(np.asarray(_real_array("yaw", yaw, ((), (self.n,))), dtype=float), (self.n,))
         mujoco.mj_resetData(self.model, self.data)
+        self._contacts_on = not self.model.opt.disableflags & self._contact_bit
+        self._start(np.arange(self.n), p, yaw, airborne)
+
+    def reset_drones(self, rows: np.ndarray, positions: np.ndarray, yaw: np.ndarray | float = 0.0,
+                     airborne: bool = True) -> None:
+        """Restart the drones ``rows`` at rest at ``positions``, leaving every other drone as it is (a new
+        episode in some worlds of a batch sharing this model). The restarted drones are in the state that
+        :meth:`reset` gives them: at rest, no applied wrench, motors on, the solver's warm start cleared.
+
+        Args:
+            rows: ``(k,)`` drone indices.
+            positions: ``(k, 3)`` body-origin positions (m).
+            yaw: ``(k,)`` or scalar heading (rad).
+            airborne: as in :meth:`reset`.
+        """
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        if rows.size and (rows.min() < 0 or rows.max() >= self.n):
+            raise ValueError(f"reset_drones: rows must be drone indices in [0, {self.n})")
+        k = rows.size
+        p = np.array(_real_array("positions", positions, ((k, 3),)), dtype=float)
+        yaw = np.broadcast_to(np.asarray(_real_array("yaw", yaw, ((), (k,))), dtype=float), (k,))
+        self._qvel[rows] = 0.0
+        self.data.xfrc_applied[self._body_index[rows]] = 0.0
+        dofs = (self._dof_index[rows, None] + np.arange(6)).ravel()
+        self.data.qacc_warmstart[dofs] = 0.0
+        self.data.qacc[dofs] = 0.0
+        self._start(rows, p, yaw, airborne)
+
+    def _start(self, rows: np.ndarray, p: np.ndarray, yaw: np.ndarray, airborne: bool) -> None:
+        """Drones ``rows`` at rest at ``(k, 3)`` positions ``p`` with ``(k,)`` yaw: pose, attitude target,
+        motor state; then the kinematics of the new state."""
         if not airborne:
             p[:, 2] = np.maximum(p[:, 2], self.rest_height)
-        self._qpos[:, :3] = p
-        self._qpos[:, 3:] = np.column_stack([np.cos(yaw / 2), np.zeros((self.n, 2)), np.sin(yaw / 2)])
+        self._qpos[rows, :3] = p
+        self._qpos[rows, 3:] = np.column_stack([np.cos(yaw / 2), np.zeros((rows.size, 2)), np.sin(yaw / 2)])
         rot = euler_to_matrix(0.0, 0.0, yaw)
-        self._rot_d_t[:] = rot.transpose(0, 2, 1)
-        self._thrust_des[:] = self.mass * GRAVITY
-        self._motor_on[:] = True
+        self._rot_d_t[rows] = rot.transpose(0, 2, 1)
+        self._thrust_des[rows] = self.mass * GRAVITY
+        self._motor_on[rows] = True
         self._update_gain()
-        self._thrust[:] = self.hover_rotor_thrust if airborne else 0.0
-        self._command[:] = self._thrust
-        self._contacts_on = not self.model.opt.disableflags & self._contact_bit
+        self._thrust[rows] = self.hover_rotor_thrust if airborne else 0.0
+        self._command[rows] = self._thrust[rows]
         self._update_contacts()
         mujoco.mj_step1(self.model, self.data)
 

@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> None:
                       f"| {r['scripted']:,.0f} | {r['random_ms']:.2f} | {r['scripted_ms']:.2f} "
                       f"| {100 * r['overhead_random']:.0f} % | {100 * r['overhead_scripted']:.0f} % |",
                       flush=True)
-    vector = [(b, w, n) for b in backends for w, n in args.vector if b == "pointmass" or w == 1]
+    vector = [(b, w, n) for b in backends for w, n in args.vector]
     if vector:
         print("\nNative vector env (`gymnasium.make_vec(..., vectorization_mode=\"vector_entry_point\")`), "
               "every world stepped in one call; per agent-step relative to 1 world of the same size:\n")

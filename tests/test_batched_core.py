@@ -213,3 +213,81 @@ def test_vector_env_renders_one_chosen_world():
     first, second = envs.render(0), envs.render(1)
     assert first.shape == (48, 64, 3) and first.dtype == np.uint8
     assert not np.array_equal(first, second)
+
+
+# --- MuJoCo: every world's drones in one compiled model ---------------------------------------------
+
+
+@pytest.mark.parametrize("task", ["aggregate", "mission"])
+def test_mujoco_batch_equals_worlds_one_at_a_time(task):
+    """All worlds' quadrotors share one model and one coordinate frame; drone-drone contacts are off, so
+    worlds never touch. Free flight is bit for bit; the take-off (floor contacts, one constraint solve for
+    the whole model) agrees to MuJoCo's own solver tolerance."""
+    config = SwarmEnvConfig(backend="mujoco", n_drones=5, task=task, episode_seconds=2.0)
+
+    def run(seeds: list[int]) -> np.ndarray:
+        core = SwarmCore(config, n_worlds=len(seeds))
+        obs, _ = core.reset([np.random.default_rng(s) for s in seeds])
+        actors = [np.random.default_rng(50 + s) for s in seeds]
+        frames = [obs]
+        for _ in range(60):
+            frames.append(core.step(np.stack([random_actions(r, (5, 2)) for r in actors])).obs)
+        return np.array(frames)
+
+    batch = run([0, 1, 2])
+    for w in range(3):
+        np.testing.assert_allclose(batch[:, w], run([w])[:, 0], rtol=0, atol=1e-9)
+
+
+def test_mujoco_vector_env_autoresets_one_world_and_renders_only_it():
+    envs = HerdVectorEnv(num_envs=2, backend="mujoco", n_drones=4, episode_seconds=0.4, render_mode="rgb_array",
+                         render_size=(96, 72))
+    single = HerdGymEnv(backend="mujoco", n_drones=4, episode_seconds=0.4)
+    obs, _ = envs.reset(seed=3)
+    np.testing.assert_allclose(obs[0], single.reset(seed=3)[0], atol=1e-9)
+    zeros = np.zeros((2, 4, 2), np.float32)
+    for step in range(30):  # the time limit ends both worlds at step 20; world 0 is compared throughout
+        obs, _, terminated, truncated, infos = envs.step(zeros)
+        o, _, te, tr, _ = single.step(zeros[0])
+        assert (terminated[0], truncated[0]) == (te, tr)
+        if te or tr:
+            assert step == 19
+            np.testing.assert_allclose(infos["final_obs"][0], o, atol=1e-9)
+            o, _ = single.reset()
+        np.testing.assert_allclose(obs[0], o, atol=1e-9)
+    frame = envs.render(1)
+    assert frame.shape == (72, 96, 3) and frame.std() > 1.0
+    envs.close()
+
+
+def test_mujoco_reset_of_one_world_leaves_the_other_flying_as_before():
+    config = SwarmEnvConfig(backend="mujoco", n_drones=4, episode_seconds=5.0)
+    core, twin = SwarmCore(config, n_worlds=2), SwarmCore(config, n_worlds=2)
+    for c in (core, twin):
+        c.reset([np.random.default_rng(0), np.random.default_rng(1)])
+    actions = random_actions(np.random.default_rng(2), (2, 4, 2))
+    for _ in range(15):
+        core.step(actions)
+        twin.step(actions)
+    obs, _ = core.reset_worlds(np.array([1]), [np.random.default_rng(9)])
+    fresh, _ = SwarmCore(config).reset([np.random.default_rng(9)])
+    np.testing.assert_allclose(obs[0], fresh[0], atol=1e-9)
+    for _ in range(15):
+        np.testing.assert_array_equal(core.step(actions).obs[0], twin.step(actions).obs[0])
+
+
+def test_readme_vector_env_example_runs_as_written():
+    """The README's vector-env block, executed verbatim: 600 steps of 10 s episodes (500 steps), so every
+    world is reset at least once, and the drones rushing at the centre collide and end some episodes early."""
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    start = readme.index("```python", readme.index("**Many swarms at once"))
+    code = readme[start + len("```python"):readme.index("```", start + 3)]
+    scope: dict = {}
+    exec(compile(code, "README.md (vector env)", "exec"), scope)
+    envs, state = scope["envs"], scope["state"]
+    steps = envs.core.steps
+    assert state.shape == (16, envs.core.state_size)
+    assert np.all(steps < 600), "every world must have been reset at least once"
+    assert np.any(steps != 100), "some episodes must have ended early (terminated), not only at the time limit"
