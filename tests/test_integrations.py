@@ -1,4 +1,6 @@
-"""The README's two RL-library examples, run as written (SB3 + SuperSuit, TorchRL)."""
+"""The README's two RL-library examples (SB3 + SuperSuit, TorchRL), each run long enough that drones are lost.
+
+What differs from the README, and why, is in each test's docstring."""
 
 import numpy as np
 import pytest
@@ -7,27 +9,78 @@ from herdsim.envs import parallel_env
 
 
 def test_stable_baselines3_ppo_with_supersuit_parameter_sharing():
+    """The README's SB3 example, its env exactly as written (10 drones, default 30 s episodes, TeamEpisode,
+    four copies), trained until drones have been lost and the swarms reset.
+
+    Differs: PPO gets ``n_steps=512, batch_size=1024, n_epochs=1`` and ``total_timesteps`` one rollout
+    (4 × 10 × 512 agent steps) instead of SB3's defaults and 100 000 steps: the README's call trains 10 epochs
+    over two rollouts of 81 920 samples, more than 3.5 CPU-minutes here. ``torch.manual_seed(0)`` makes the
+    untrained policy, hence its losses, the same on every run (SuperSuit's vector env takes no ``seed``).
+    (Without ``TeamEpisode`` this pipeline stops at the first lost drone: SuperSuit's vector env needs a
+    constant agent set.)
+    """
     ss = pytest.importorskip("supersuit")
     sb3 = pytest.importorskip("stable_baselines3")
-    penv = parallel_env(backend="pointmass", n_drones=10, task="aggregate", episode_seconds=2.0, seed=0)
-    vec = ss.pettingzoo_env_to_vec_env_v1(penv)  # one policy shared by all drones
-    vec = ss.concat_vec_envs_v1(vec, 2, num_cpus=0, base_class="stable_baselines3")
-    model = sb3.PPO("MlpPolicy", vec, n_steps=32, batch_size=64, n_epochs=1, device="cpu")  # seeded by the env
-    model.learn(total_timesteps=640)
+    torch = pytest.importorskip("torch")
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from herdsim.scripts.train import TeamEpisode
+
+    class Episodes(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.ended: list[dict] = []
+
+        def _on_step(self) -> bool:
+            self.ended += [info["herd_episode"] for info in self.locals["infos"] if "herd_episode" in info]
+            return True
+
+    # --- as in the README ---
+    penv = parallel_env(backend="pointmass", n_drones=10, task="aggregate", seed=0)
+    penv = TeamEpisode(penv, alive_bonus=0.0, team=True)
+    vec = ss.pettingzoo_env_to_vec_env_v1(penv)
+    vec = ss.concat_vec_envs_v1(vec, 4, num_cpus=0, base_class="stable_baselines3")
+    # --- reduced (see the docstring) ---
+    torch.manual_seed(0)
+    model = sb3.PPO("MlpPolicy", vec, device="cpu", n_steps=512, batch_size=1024, n_epochs=1)
+    episodes = Episodes()
+    model.learn(total_timesteps=4 * 10 * 512, callback=episodes)
+    assert model.num_timesteps == 4 * 10 * 512
+    lost = [e for e in episodes.ended if e["lost"] > 0]
+    assert lost, f"no drone was lost in {len(episodes.ended)} episodes: the test no longer covers agent loss"
+    assert all(e["seconds"] < 30.0 for e in lost)  # a loss ended those episodes early, and training went on
     actions, _ = model.predict(vec.reset(), deterministic=True)
-    assert actions.shape == (20, 2) and np.isfinite(actions).all()
+    assert actions.shape == (40, 2) and np.isfinite(actions).all()
     vec.close()
 
 
 def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out():
+    """The README's TorchRL example exactly as written (MuJoCo, 10 drones, ``rollout(100)``), plus one
+    point-mass episode of the same wrapper rolled out until drones are lost (no drone leaves in the 2 s of
+    the README's rollout). TorchRL ends a parallel env's episode when any agent is done (its
+    ``done_on_any`` default), so that rollout stops at the first loss."""
     pytest.importorskip("torchrl")
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs
 
-    agents = [f"drone_{i}" for i in range(10)]
-    env = PettingZooWrapper(env=parallel_env(backend="pointmass", n_drones=10, task="aggregate"),
-                            use_mask=True, group_map={"swarm": agents}, categorical_actions=False)
-    check_env_specs(env)
-    rollout = env.rollout(20)
-    assert rollout["swarm", "observation"].shape == (20, 10, 41)
+    # --- as in the README ---
+    env = PettingZooWrapper(env=parallel_env(backend="mujoco", n_drones=10), use_mask=True,
+                            group_map={"swarm": [f"drone_{i}" for i in range(10)]}, categorical_actions=False)
+    rollout = env.rollout(100)
+    assert rollout["swarm", "observation"].shape == (100, 10, 41)
     assert rollout["next", "swarm", "reward"].isfinite().all()
+    check_env_specs(env)
+    env.close()
+
+    # --- until drones are lost ---
+    agents = [f"drone_{i}" for i in range(10)]
+    env = PettingZooWrapper(env=parallel_env(backend="pointmass", n_drones=10, seed=0), use_mask=True,
+                            group_map={"swarm": agents}, categorical_actions=False)
+    env.set_seed(0)
+    rollout = env.rollout(1500)  # the whole 30 s episode at most
+    steps = rollout.batch_size[0]
+    terminated = rollout["next", "swarm", "terminated"][-1].squeeze(-1)
+    assert steps < 1500 and rollout["next", "done"][-1].all() and terminated.any()
+    assert not rollout["next", "swarm", "terminated"][:-1].any()  # no loss before the last step
+    assert rollout["next", "swarm", "reward"].isfinite().all()
+    env.close()

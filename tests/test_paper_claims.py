@@ -35,11 +35,16 @@ def test_olfati_algorithm_1_fragments_for_large_swarms(case):
     assert traj.metrics["components"][-1] >= 5
 
 
-@pytest.mark.parametrize("seed", [2, 5])
-def test_earlier_law_fragments_from_the_sparse_start_where_shepherding_does_not(seed):
-    """[11]-reconstructed fragments from case 2 in 3 of seeds 0–5 (seeds 2, 4, 5); shepherding never."""
-    assert run("case2", "earlier_law", seed=seed).metrics["components"][-1] >= 2
-    assert run("case2", "shepherding", seed=seed, seconds=60.0).metrics["components"][-1] == 1
+def test_earlier_law_fragments_from_the_sparse_start_where_shepherding_does_not():
+    """The README's rate, over every seed it names: the reconstructed [11] ends case 2 (100 s) in two or more
+    groups in 3 of seeds 0–5, seed 0 (its figure) intact; shepherding (60 s) ends in one group on all six.
+    (Measured further: 7 of seeds 0–11 fragment, shepherding none.)"""
+    seeds = range(6)
+    earlier = [run("case2", "earlier_law", seed=seed).metrics["components"][-1] for seed in seeds]
+    shepherd = [run("case2", "shepherding", seed=seed, seconds=60.0).metrics["components"][-1] for seed in seeds]
+    fragmented = [seed for seed, groups in zip(seeds, earlier, strict=True) if groups >= 2]
+    assert len(fragmented) == 3 and 0 not in fragmented, earlier
+    assert shepherd == [1] * len(seeds), shepherd
 
 
 def test_earlier_law_keeps_a_void_in_the_annulus_and_shepherding_closes_it():
