@@ -34,8 +34,6 @@ from herdsim.controllers.shepherding import (
 )
 
 NEIGHBOUR_CHOICES = ("line_of_sight", "metric")
-TABLE_LABEL = "[11]-reconstructed"
-"""How results tables must label this baseline."""
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,6 @@ from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm
 from herdsim.envs.scenarios import Delayed, ToTarget, attachment_cloud, informed_mask
 
 FLIGHTS = ("mission", "aggregate")
-PHASES = ("climb", "aggregate", "track")
 COLLISION_MARGIN = 0.5
 """m: two drones close by at most this much in one control step (2 × 10 m/s × 0.02 s, rounded up)."""
 
