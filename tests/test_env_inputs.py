@@ -350,30 +350,34 @@ JUNK = st.one_of(
 )
 """Values of every type, for any field."""
 
+EDGES = st.sampled_from([-1, 0, 0.0, 1e-9, 0.5, 1e5, 2**63])
+"""Numbers just outside (or at) the usual ranges, for any numeric field."""
+
 PLAUSIBLE = {
     "backend": st.sampled_from(BACKENDS),
     # drone counts kept small where they are valid (each valid example runs a reset and a step); the bounds
     # themselves are tested above
-    "n_drones": st.one_of(st.integers(-3, 40), st.sampled_from([10_001, 2**63])),
+    "n_drones": st.one_of(st.integers(2, 40), st.sampled_from([1, 10_001, 2**63])),
     "task": st.sampled_from(sorted(TASKS)),
     "scenario": st.sampled_from([None, *SCENARIOS]),
     "action_type": st.sampled_from(ACTION_TYPES),
-    "control_rate_hz": st.one_of(st.floats(1e-12, 1e5), st.sampled_from([1e-9, 1.0, 25.0, 1000.0, 1000.5])),
-    "episode_seconds": st.one_of(st.floats(-1.0, 1e9), st.sampled_from([None, 1e-4, 86_400.0])),
-    "seed": st.one_of(st.none(), st.integers(-5, 2**70)),
+    "control_rate_hz": st.one_of(st.floats(1.0, 1000.0), st.sampled_from([25.0, 50.0, 1000.5])),
+    "episode_seconds": st.one_of(st.none(), st.floats(1e-4, 86_400.0), st.sampled_from([1e9])),
+    "seed": st.one_of(st.none(), st.integers(0, 2**70)),
     "render_mode": st.sampled_from(RENDER_MODES),
-    "render_size": st.one_of(st.tuples(st.integers(-10, 5000), st.integers(-10, 5000)),
+    "render_size": st.one_of(st.tuples(st.integers(16, 4096), st.integers(16, 4096)),
+                             st.tuples(st.integers(-10, 5000), st.integers(-10, 5000)),
                              st.lists(st.integers(0, 100), max_size=3)),
-    "max_acceleration": st.floats(-10.0, 1e6),
-    "altitude": st.floats(-10.0, 1e6),
-    "sensing_range": st.floats(-1.0, 1e4),
-    "n_sectors": st.integers(-2, 100),
-    "scale": st.floats(-1.0, 1e5),
+    "max_acceleration": st.floats(1e-3, 100.0),
+    "altitude": st.floats(1e-3, 1000.0),
+    "sensing_range": st.floats(1.0, 1000.0),
+    "n_sectors": st.integers(3, 36),
+    "scale": st.floats(1e-3, 1e3),
     "negotiation": st.one_of(st.none(), st.builds(NegotiationParams, substeps=st.integers(1, 50),
                                                   init_time=st.floats(0.0, 5.0))),
     "rewards": st.just(RewardParams()),
     "termination": st.builds(TerminationParams, collision_distance=st.floats(0.1, 20.0)),
-    "metrics_every": st.integers(-2, 10**8),
+    "metrics_every": st.integers(0, 10**8),
     "flight": st.sampled_from([None, FlightConfig()]),
     "comms": st.sampled_from([None, CommsParams(loss=0.3)]),
     "sensing": st.sampled_from([None, SensingParams(position_noise=0.1)]),
@@ -383,13 +387,14 @@ PLAUSIBLE = {
     "vehicles": st.sampled_from([None, VehicleRandomization()]),
     "invalid_actions": st.sampled_from(INVALID_ACTIONS),
 }
+"""Values of each field's own type, mostly valid."""
 assert set(PLAUSIBLE) == {f.name for f in fields(SwarmEnvConfig)}, "a new SwarmEnvConfig field needs a strategy"
 
 OVERRIDES = st.dictionaries(st.sampled_from(sorted(PLAUSIBLE)), st.none(), min_size=1, max_size=3).flatmap(
-    lambda keys: st.fixed_dictionaries({k: st.one_of(PLAUSIBLE[k], JUNK) for k in keys}))
+    lambda keys: st.fixed_dictionaries({k: st.one_of(PLAUSIBLE[k], PLAUSIBLE[k], EDGES, JUNK) for k in keys}))
 
 
-@settings(max_examples=60, deadline=timedelta(seconds=20), derandomize=True,
+@settings(max_examples=200, deadline=timedelta(seconds=20), derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(OVERRIDES)
 def test_fuzz_every_config_runs_or_is_refused_naming_the_field(overrides):
