@@ -96,9 +96,14 @@ def run(args: argparse.Namespace) -> int:
         from herdsim.envs.rendering import SwarmRenderer
         from herdsim.envs.video import FrameClock, VideoWriter
 
-        video = VideoWriter(args.video, fps=args.fps)  # fails now if the path is not writable
-        renderer = SwarmRenderer(mission.swarm.model, args.width, args.height,
-                                 camera="top" if args.camera == "track" else args.camera)
+        with user_input("--video: "):  # a bad suffix or size: one line
+            video = VideoWriter(args.video, fps=args.fps)  # fails now if the path is not writable
+            try:
+                renderer = SwarmRenderer(mission.swarm.model, args.width, args.height,
+                                         camera="top" if args.camera == "track" else args.camera)
+            except BaseException:  # no renderer: no half-made video file left behind
+                video.abort()
+                raise
         clock = FrameClock(mission.swarm.control_dt, args.fps)
 
     def grab(m: FlightMission, step: list[int] = [0]) -> None:  # noqa: B006 (a step counter)

@@ -59,6 +59,19 @@ class _CountWarnings(logging.Handler):
         self.records.append(f"{record.name}: {record.getMessage()}")
 
 
+def soak_config(n: int, seconds: float, window: float, wind: float, seed: int, sample_every: float = 1.0):
+    """The soak's ``MissionConfig``, after checking every option (``ValueError`` naming the one at fault)."""
+    from herdsim.controllers.base import check_range
+    from herdsim.envs.disturbances import WindConfig
+    from herdsim.envs.flight import MissionConfig
+
+    check_range("soak", "window", window, 0.0, low_open=True)
+    check_range("soak", "sample_every", sample_every, 0.0, low_open=True)
+    check_range("soak", "wind", wind, 0.0)
+    wind_config = None if wind == 0.0 else WindConfig(mean=(wind, 0.0, 0.0), gust_sigma=(0.5, 0.5, 0.25), seed=seed)
+    return MissionConfig(n_drones=n, flight="aggregate", seconds=seconds, seed=seed, wind=wind_config)
+
+
 def soak(n: int = 50, seconds: float = 3600.0, window: float = 600.0, wind: float = 0.0, seed: int = 0,
          sample_every: float = 1.0) -> tuple[list[dict], dict]:
     """Fly the aggregate flight for ``seconds``; returns the per-window rows and the verdict.
@@ -71,14 +84,12 @@ def soak(n: int = 50, seconds: float = 3600.0, window: float = 600.0, wind: floa
         seed: start positions (and gusts).
         sample_every: metrics sampling period within a window, s.
     """
-    from herdsim.envs.disturbances import WindConfig
-    from herdsim.envs.flight import FlightMission, MissionConfig
+    from herdsim.envs.flight import FlightMission
 
-    wind_config = None if wind == 0.0 else WindConfig(mean=(wind, 0.0, 0.0), gust_sigma=(0.5, 0.5, 0.25), seed=seed)
-    config = MissionConfig(n_drones=n, flight="aggregate", seconds=seconds, seed=seed, wind=wind_config)
+    config = soak_config(n, seconds, window, wind, seed, sample_every)
     mission = FlightMission(config)
     dt = mission.swarm.control_dt
-    steps_per_window, steps_per_sample = round(window / dt), max(1, round(sample_every / dt))
+    steps_per_window, steps_per_sample = max(1, round(window / dt)), max(1, round(sample_every / dt))
     total = round(seconds / dt)
     handler = _CountWarnings()
     logging.getLogger().addHandler(handler)
@@ -166,6 +177,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--wind", type=float, default=0.0, help="wind along +x in m/s, with gusts (default: none)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    try:  # the options are checked before the flight starts; a ValueError of the flight itself is a bug
+        soak_config(args.drones, args.seconds, args.window, args.wind, args.seed)
+    except ValueError as err:
+        print(f"herdsim-soak: error: {' '.join(str(err).split())}", file=sys.stderr)
+        return 2
     rows, verdict = soak(args.drones, args.seconds, args.window, args.wind, args.seed)
     print(f"soak: {args.drones} drones, aggregate flight, {args.seconds:g} s simulated"
           + (f", wind {args.wind:g} m/s with gusts" if args.wind else "") + "\n")

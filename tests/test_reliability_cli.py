@@ -461,3 +461,27 @@ def test_result_store_writes_the_json_at_open_and_close_only(tmp_path, monkeypat
         assert len(list(csv.DictReader(fh))) == 40
     store.close()  # idempotent
     assert len(writes) == 2
+
+
+def test_fly_video_errors_in_one_line_and_no_half_made_file(tmp_path, capsys):
+    code, err = cli(["fly", "--drones", "4", "--seconds", "0.1", "--video", str(tmp_path / "v.avi"),
+                     "--out", str(tmp_path / "f")], capsys)
+    assert code == 2 and len(err) == 1 and "--video" in err[0] and "suffix" in err[0], err
+    videos = tmp_path / "videos"
+    videos.mkdir()
+    env = {**os.environ, "MUJOCO_GL": "glfw", "DISPLAY": ""}  # no working renderer
+    out = subprocess.run([sys.executable, "-m", "herdsim.scripts.cli", "fly", "--drones", "2", "--flight",
+                          "aggregate", "--seconds", "0.1", "--out", str(tmp_path / "g"), "--video",
+                          str(videos / "v.mp4")], capture_output=True, text=True, env=env)
+    assert out.returncode == 2 and "MUJOCO_GL=" in out.stderr
+    assert list(videos.iterdir()) == []  # the video's temporary file went with the failure
+
+
+@pytest.mark.parametrize(("flags", "expect"), [(["--window", "0"], "soak.window = 0.0"),
+                                               (["--seed", "-1"], "MissionConfig.seed = -1")])
+def test_soak_options_in_one_line(capsys, flags, expect):
+    from herdsim.scripts.soak import main as soak_main
+
+    assert soak_main(flags) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and expect in err[0], err
