@@ -7,13 +7,15 @@
         --failure-fractions 0 0.1 0.2             # robustness: degradation curves per swept value
 
 Files in ``--out``: ``results.csv`` (one row per cell, flushed as each finishes) and ``results.json``
-(options and rows, rewritten atomically), ``leaderboard.md`` / ``leaderboard.json`` (means with 95 %
-t-intervals over seeds), ``size_<task>_<backend>_<scenario>.png`` (metrics against swarm size, one line
-per policy), ``degradation_[<axis>_]<task>_<backend>_<scenario>_n<n>.png`` for every robustness axis the
-grid sweeps (success, components, negotiation error, collisions and tracking error against the packet
-loss — no axis in the name —, the delay, the noise or the failure fraction, one line per policy),
-``fragmentation.png``, and ``videos/<cell>.mp4`` for the cells chosen with ``--video``.
-Rerunning the same command resumes: finished cells are skipped. Every option, the TOML file and the
+(options, grid and rows, written atomically when the run starts and ends), ``leaderboard.md`` /
+``leaderboard.json`` (means with 95 % t-intervals over seeds), ``size_<task>_<backend>_<scenario>.png``
+(metrics against swarm size, one line per policy),
+``degradation_[<axis>_]<task>_<backend>_<scenario>_n<n>.png`` for every robustness axis the grid sweeps
+(success, components, negotiation error, collisions and tracking error against the packet loss — no axis in
+the name —, the delay, the noise or the failure fraction, one line per policy), ``fragmentation.png``, and
+``videos/<cell>.mp4`` for the cells chosen with ``--video``.
+Rerunning the same command resumes: finished cells are skipped. A grid holds at most
+:data:`~herdsim.envs.bench.MAX_CELLS` cells. Every option, the TOML file and the
 ``--video`` filters are checked before anything is written or run; SIGTERM or Ctrl-C stops the workers,
 keeps the finished cells and says so in one line (exit status 128 + the signal).
 
