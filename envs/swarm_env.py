@@ -58,6 +58,8 @@ MAX_EPISODE_STEPS = 10_000_000
 """Most control steps in an episode (``episode_seconds`` or the task's default, times the rate)."""
 MAX_INIT_SUBSTEPS = 500_000
 """Most negotiation sub-steps of the initialisation phase (``negotiation.init_time`` at the control rate)."""
+MAX_COMMS_MESSAGES = 2_000_000
+"""Most broadcasts a lossy, late radio (``comms``) keeps: its delay window in sub-steps times the drones."""
 STATE_PER_DRONE = 11
 """Entries of :meth:`SwarmCore.state` per drone: p − c (2), v (3), z − z_ref (1), p̂ − p (2),
 v̂ − v (2), alive (1); followed by the target velocity (2) and the elapsed fraction of the episode (1)."""
@@ -231,6 +233,15 @@ class SwarmEnvConfig:
             raise ValueError(f"{owner}.negotiation.init_time = {params.init_time!r} is invalid: the initialisation "
                              f"phase would run {init} negotiation sub-steps ({substeps} per control step at "
                              f"control_rate_hz = {self.control_rate_hz!r}); the most is {MAX_INIT_SUBSTEPS}")
+        if self.comms is not None and not self.comms.ideal:  # the radio keeps every broadcast of its delay window
+            h = self.control_dt / substeps
+            lag = self.comms.max_lag(h)
+            kept = (lag + 1) * self.n_drones
+            if kept > MAX_COMMS_MESSAGES:
+                name = "delay" if self.comms.delay >= self.comms.jitter else "jitter"
+                raise ValueError(f"{owner}.comms.{name} = {getattr(self.comms, name)!r} is invalid: the radio would "
+                                 f"keep {kept} broadcasts (messages up to {lag * h:g} s old in sub-steps of {h:g} s, "
+                                 f"times {self.n_drones} drones); the most is {MAX_COMMS_MESSAGES}")
 
     def _check_flight(self, owner: str) -> None:
         """The MuJoCo backend's ``FlightConfig`` at this size and control rate is valid."""

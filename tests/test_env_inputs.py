@@ -156,6 +156,9 @@ CONFIG_BAD = [
     ({"negotiation": NegotiationParams(substeps=20, init_time=600.0)}, "SwarmEnvConfig.negotiation.init_time",
      "600.0", "600000 negotiation sub-steps"),
     ({"backend": "mujoco", "flight": 3}, "SwarmEnvConfig.flight", "3", "FlightConfig or None"),
+    ({"comms": CommsParams(delay=1e6)}, "SwarmEnvConfig.comms.delay", "1000000.0", "the most is 2000000"),
+    ({"comms": CommsParams(jitter=1e4, jitter_distribution="exponential")}, "SwarmEnvConfig.comms.jitter",
+     "10000.0", "the most is 2000000"),
 ]
 
 
@@ -194,7 +197,7 @@ def test_the_limits_themselves_run():
     """The edges of the ranges are accepted and run (the lowest rate, the most sectors, a long episode)."""
     for kwargs in ({"control_rate_hz": 1.0}, {"control_rate_hz": 1000.0}, {"n_sectors": 36},
                    {"sensing_range": 6.0}, {"scenario": "case4", "n_drones": 77},
-                   {"episode_seconds": 86_400.0, "control_rate_hz": 100.0}):
+                   {"episode_seconds": 86_400.0, "control_rate_hz": 100.0}, {"comms": CommsParams(delay=10.0)}):
         penv = parallel_env(**kwargs)
         with hang_guard(60, f"reset + step of {kwargs}"):
             penv.reset(seed=0)
@@ -379,7 +382,8 @@ PLAUSIBLE = {
     "termination": st.builds(TerminationParams, collision_distance=st.floats(0.1, 20.0)),
     "metrics_every": st.integers(0, 10**8),
     "flight": st.sampled_from([None, FlightConfig()]),
-    "comms": st.sampled_from([None, CommsParams(loss=0.3)]),
+    "comms": st.sampled_from([None, CommsParams(loss=0.3), CommsParams(delay=0.05, jitter=0.02),
+                              CommsParams(delay=1e6)]),
     "sensing": st.sampled_from([None, SensingParams(position_noise=0.1)]),
     "failures": st.sampled_from([None, FailureSchedule.at(0.01, [1]), RandomFailures(0.2, time=0.0),
                                  FailureSchedule.at(1.0, [50])]),
