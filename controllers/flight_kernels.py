@@ -55,7 +55,9 @@ P_F_MAX = 43  # maximum thrust of one rotor (N)
 P_F_CAP = 44  # largest collective thrust with every rotor inside [0, f_max]: f_max / max(inv[:, 0])
 N_PARAMS = 45
 
-jit = numba.njit(cache=True, nogil=True, error_model="numpy")  # IEEE division (inf, nan) as numpy, no checks
+# error_model="numpy": IEEE division (inf, nan) as in numpy, no zero checks; "contract" only lets LLVM fuse a
+# multiply and an add (FMA): no reassociation, no assumption about inf or nan.
+jit = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 
 def pack_params(inertia: np.ndarray | None, k_r: np.ndarray | float, k_omega: np.ndarray | float,
@@ -225,6 +227,17 @@ def lowest_ahead(qpos, qvel, qpos_adr, dof_adr, horizon):
     return z_min + vz_min * horizon
 
 
+@jit
+def save_step_start(qpos, qvel, thrust, command, qpos0, qvel0, thrust0, command0, qpos_adr, dof_adr, horizon):
+    """Copy the state a control step may have to restore (``qpos``, ``qvel``, rotor thrusts and commands into
+    the ``...0`` buffers) and return :func:`lowest_ahead` (one call where five were)."""
+    qpos0[:] = qpos
+    qvel0[:] = qvel
+    thrust0[:] = thrust
+    command0[:] = command
+    return lowest_ahead(qpos, qvel, qpos_adr, dof_adr, horizon)
+
+
 # --- attitude control and mixer -------------------------------------------------------------------------
 @jit
 def error_row(rdt, k, r, b):
@@ -383,7 +396,7 @@ def physics_step(xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t, thrust_des, comma
 
 
 # --- compilation ----------------------------------------------------------------------------------------
-FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, physics_step)
+FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, save_step_start, physics_step)
 """The kernels a flight calls every step (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -411,6 +424,8 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     altitude_hold_convert(np.zeros(7), np.zeros(6), one, one, np.zeros((1, 2)), np.zeros(1), np.zeros(1), np.ones(1),
                           1.0, 1.0, 9.81, 1.0, GEOMETRIC, rot.copy(), np.zeros(1))
     lowest_ahead(np.zeros(7), np.zeros(6), one, one, 1.0)
+    save_step_start(np.zeros(7), np.zeros(6), np.zeros((1, 4)), np.zeros((1, 4)), np.zeros(7), np.zeros(6),
+                    np.zeros((1, 4)), np.zeros((1, 4)), one, one, 1.0)
     physics_step(rot.copy(), np.zeros(6), np.zeros((1, 6)), one, one, rot.copy(), np.zeros(1), np.zeros((1, 4)),
                  np.zeros((1, 4)), np.ones((1, 4)), np.ones(1), np.zeros((1, 3)), p, True, 0.0, False)
     return time.perf_counter() - start

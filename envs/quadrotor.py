@@ -671,15 +671,17 @@ class QuadrotorSwarm:
         self._thrust_des[:] = thrust
         self._physics_steps(attitude=True)
 
-    def _update_contacts(self) -> None:
+    def _update_contacts(self, ahead: float | None = None) -> None:
         """Enable floor contacts only while a drone may reach the floor (see ``CONTACT_MARGIN``).
 
-        Lowest height two control steps ahead, bounded below by the lowest drone at the fastest descent.
+        ``ahead``: lowest height two control steps ahead, bounded below by the lowest drone at the fastest
+        descent (computed here when None).
         """
         if not self.config.floor_contact:
             return
-        qpos, qvel, _, _ = self._mj
-        ahead = flight_kernels.lowest_ahead(qpos, qvel, self._qpos_index, self._dof_index, 2.0 * self.control_dt)
+        if ahead is None:
+            qpos, qvel, _, _ = self._mj
+            ahead = flight_kernels.lowest_ahead(qpos, qvel, self._qpos_index, self._dof_index, 2.0 * self.control_dt)
         near = bool(ahead < self._contact_height)
         if near != self._contacts_on:
             flags = self.model.opt.disableflags
@@ -693,17 +695,15 @@ class QuadrotorSwarm:
         gains (vehicle parameters, cut motors) scale the commands; ``external_force`` is added to the force.
         A MuJoCo divergence restores the state of the step's start and raises :class:`SimulationUnstable`.
         """
-        self._update_contacts()
         m, d = self.model, self.data
-        qpos, qvel, thrust0, command0 = self._saved
-        np.copyto(qpos, d.qpos)
-        np.copyto(qvel, d.qvel)
-        np.copyto(thrust0, self._thrust)
-        np.copyto(command0, self._command)
+        qpos, qvel, xmat, xfrc = self._mj
+        qpos0, qvel0, thrust0, command0 = self._saved
+        self._update_contacts(flight_kernels.save_step_start(  # saves the state, returns the lowest height ahead
+            qpos, qvel, self._thrust, self._command, qpos0, qvel0, thrust0, command0, self._qpos_index,
+            self._dof_index, 2.0 * self.control_dt))
         time0 = d.time
         integrate, refresh = self._integrate
         step = flight_kernels.physics_step
-        _, qvel, xmat, xfrc = self._mj
         external = self._no_external if self._external is None else self._external
         args = (xmat, qvel, xfrc, self._body_index, self._dof_index, self._rot_d_t_rows, self._thrust_des,
                 self._command, self._thrust, self._rotor_gain, self._alpha, external, self._params, attitude,

@@ -7,7 +7,12 @@ For each swarm size it prints one Markdown row: the model build time (compose + 
 this process), raw ``mj_step`` physics steps per second (the same model, the drones held up by a constant
 hover force, no control), the full stack hovering (altitude hold, converter, attitude loop, motor lag,
 wrench) in physics steps per second, its real-time factor, the ratio full / raw, the flight stack's own
-cost per physics step (full minus raw) and the cost per drone-step. One core, wall-clock timings.
+cost per physics step (full minus raw) and the cost per drone-step. One core, wall-clock timings; raw and
+full are timed in alternating rounds of one run, so their ratios hold on a shared machine.
+
+The flight stack is compiled (:mod:`herdsim.controllers.flight_kernels`); the first swarm of the run loads or
+compiles the kernels, and ``--json PATH`` writes the rows, the mission and the issue-11 ratios (hover at
+N = 50 over raw ``mj_step``, per drone-step at N = 1000 over N = 50, mission over raw) with named fields.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from dataclasses import replace
 import mujoco
 import numpy as np
 
+from herdsim.controllers import flight_kernels
 from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, build_model
 
 DEFAULT_SIZES = (1, 10, 50, 200, 1000)
@@ -67,7 +73,8 @@ def measure(n: int, config: FlightConfig, budget_s: float = 1.0) -> dict[str, fl
     raw, full = rates["raw"] * cfg.n_substeps, rates["full"] * cfg.n_substeps
     return {
         "n": n, "build_s": build_s, "raw": raw, "full": full, "rtf": full * cfg.physics_dt, "ratio": raw / full,
-        "stack_us": 1e6 * (1.0 / full - 1.0 / raw), "us_per_drone": 1e6 / (full * n),
+        "raw_us": 1e6 / raw, "full_us": 1e6 / full, "stack_us": 1e6 * (1.0 / full - 1.0 / raw),
+        "us_per_drone": 1e6 / (full * n), "stack_us_per_drone": 1e6 * (1.0 / full - 1.0 / raw) / n,
     }
 
 
@@ -109,6 +116,22 @@ def measure_mission(n: int = 50, seconds: float = 120.0) -> dict[str, float]:
             "components": log.summary["components_final"], "collisions": log.summary["collisions"]}
 
 
+def summary(rows: list[dict[str, float]], mission: dict | None) -> dict[str, float | None]:
+    """The issue-11 ratios from one run (None where the run lacks the sizes): ``hover_50_over_raw`` (time per
+    physics step of the stack hovering at N = 50 over raw ``mj_step``, target <= 1.3), ``per_drone_1000_over_50``
+    (full time per drone-step, N = 1000 over N = 50, target <= 1.2) and the same for the stack's own cost
+    (``stack_per_drone_1000_over_50``), ``mission_over_raw`` (target <= 2.0)."""
+    by_n = {r["n"]: r for r in rows}
+    both = 50 in by_n and 1000 in by_n
+    return {
+        "hover_50_over_raw": by_n[50]["ratio"] if 50 in by_n else None,
+        "per_drone_1000_over_50": by_n[1000]["us_per_drone"] / by_n[50]["us_per_drone"] if both else None,
+        "stack_per_drone_1000_over_50": (by_n[1000]["stack_us_per_drone"] / by_n[50]["stack_us_per_drone"]
+                                         if both else None),
+        "mission_over_raw": mission["ratio"] if mission else None,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point (``herdsim perf flight``)."""
     parser = argparse.ArgumentParser(prog="herdsim perf flight", description=__doc__.split("\n\n")[0])
@@ -118,16 +141,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--physics-dt", type=float, default=FlightConfig.physics_dt, help="MuJoCo timestep (s)")
     parser.add_argument("--integrator", default=FlightConfig.integrator, choices=("euler", "implicitfast", "rk4"))
     parser.add_argument("--mission", type=int, default=50, help="drones in the timed mission (0: skip it)")
+    parser.add_argument("--mission-seconds", type=float, default=120.0, help="simulated length of the mission (s)")
+    parser.add_argument("--json", metavar="PATH", help="also write the rows, the mission and the ratios here")
     args = parser.parse_args(argv)
     config = FlightConfig(physics_dt=args.physics_dt, integrator=args.integrator)
-    run(tuple(args.drones), config, args.seconds)
+    said: list[str] = []
+    warm_up_s = flight_kernels.warm_up(said.append)
+    print(f"flight kernels {'compiled' if said else 'loaded from the cache'} in {warm_up_s:.2f} s\n")
+    rows = run(tuple(args.drones), config, args.seconds)
+    m = None
     if args.mission:
-        m = measure_mission(args.mission)
+        m = measure_mission(args.mission, args.mission_seconds)
         print("\n| mission | real-time factor (physics + control) | incl. metrics and collision checks "
               "| time per physics step / raw mj_step | components | collisions |")
         print("|---|---:|---:|---:|---:|---:|")
         print(f"| {m['n']} drones, {m['seconds']:.0f} s | {m['rtf']:.1f} | {m['rtf_all']:.1f} | {m['ratio']:.2f} "
               f"| {m['components']} | {m['collisions']} |")
+    ratios = summary(rows, m)
+    print("\n" + ", ".join(f"{k} = {v:.3f}" for k, v in ratios.items() if v is not None))
+    if args.json:
+        from herdsim.envs.io import write_json
+
+        write_json(args.json, {"benchmark": "flight", "physics_dt": config.physics_dt, "integrator": config.integrator,
+                               "kernels_warm_up_s": warm_up_s, "rows": rows, "mission": m, "ratios": ratios})
     return 0
 
 
