@@ -5,7 +5,7 @@
     obs, infos = penv.reset(seed=0)
     obs, rewards, terminations, truncations, infos = penv.step({a: penv.action_space(a).sample()
                                                                  for a in penv.agents})
-    aec = env(n_drones=10)          # AEC, through pettingzoo.utils.conversions.parallel_to_aec
+    aec = env(n_drones=10)          # AEC: PettingZoo's parallel_to_aec converter, each action checked on its turn
 """
 
 from __future__ import annotations
