@@ -75,7 +75,8 @@ class SwarmEnvConfig:
     backend: str = "pointmass"
     """Physics: 'pointmass' (planar double integrators) or 'mujoco' (full quadrotors)."""
     n_drones: int = 10
-    """Number of drones n (≥ 2); agents are drone_0 … drone_{n-1}."""
+    """Number of drones n, in [2, 10 000] (MuJoCo: at most ``quadrotor.MAX_DRONES``); agents are drone_0 …
+    drone_{n-1}. Scenario 'case4' (a ring) needs enough drones to be connected at ``sensing_range``."""
     task: str = "aggregate"
     """A key of :data:`herdsim.envs.tasks.TASKS`: 'aggregate', 'track' or 'mission'."""
     scenario: str | None = None
@@ -83,25 +84,28 @@ class SwarmEnvConfig:
     action_type: str = "acceleration"
     """'acceleration' (both backends); 'attitude' or 'rotor_thrust' (MuJoCo only)."""
     control_rate_hz: float = 50.0
-    """Control steps per second (the rate of env.step)."""
+    """Control steps per second (the rate of env.step), in [1, 1000] Hz; MuJoCo: a whole number of physics
+    steps. The default negotiation's sub-steps per control step must not exceed ``MAX_SUBSTEPS``."""
     episode_seconds: float | None = None
-    """Episode length before truncation, s (None: the task's default)."""
+    """Episode length before truncation, s, in (0, 86 400] and at most ``MAX_EPISODE_STEPS`` control steps
+    (None: the task's default)."""
     seed: int | None = None
-    """Seed of the first reset when reset() is called without one (None: fresh entropy)."""
+    """Seed of the first reset when reset() is called without one, an integer ≥ 0 (None: fresh entropy)."""
     render_mode: str | None = None
     """None or 'rgb_array'."""
     render_size: tuple[int, int] = (480, 360)
-    """Frame width and height in pixels."""
+    """Frame width and height in pixels, a tuple of two integers in [16, 4096]."""
     max_acceleration: float = 4.0
-    """Bound of each component of the acceleration action, m/s² (as ``herdsim fly``; ≈ g·tan 22°)."""
+    """Bound of each component of the acceleration action, m/s², in (0, 100] (as ``herdsim fly``; ≈ g·tan 22°)."""
     altitude: float = 20.0
-    """Cruise altitude, swarm units (the paper's flight: 20 m)."""
+    """Cruise altitude, swarm units, in (0, 1000] (the paper's flight: 20 m)."""
     sensing_range: float = 8.4
-    """r_s: metric neighbours, negotiation links and line-of-sight sectors (paper: 8.4 m)."""
+    """r_s: metric neighbours, negotiation links and line-of-sight sectors (paper: 8.4 m), in (0, 1000] and
+    at least the spacing of the scenario's start (6 m; case 2: 8.4 m)."""
     n_sectors: int = 6
-    """Number m of vision sectors."""
+    """Number m of vision sectors, in [3, 36]."""
     scale: float = 1.0
-    """World metres per swarm unit (SPEC §9.4)."""
+    """World metres per swarm unit (SPEC §9.4), in [0.001, 1000]."""
     negotiation: NegotiationParams | None = None
     """Gains and sub-steps of the onboard negotiation protocol (None: Table 1 gains with the fewest
     sub-steps that are stable for any graph of n drones, ``negotiation.stable_substeps``)."""
@@ -110,7 +114,8 @@ class SwarmEnvConfig:
     termination: TerminationParams = field(default_factory=TerminationParams)
     """Collision distance and arena bounds."""
     metrics_every: int = 0
-    """Add ``metrics.snapshot`` to the infos every this many steps (0: only at the episode's end)."""
+    """Add ``metrics.snapshot`` to the infos every this many steps (0: only at the episode's end), an integer
+    in [0, ``MAX_EPISODE_STEPS``]."""
     flight: Any = None
     """MuJoCo backend only: a ``herdsim.envs.quadrotor.FlightConfig`` (None: its defaults)."""
     comms: CommsParams | None = None
