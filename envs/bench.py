@@ -333,6 +333,22 @@ class Grid:
                                  "quadrotors' bodies, the point-mass backend has none")
         if not isinstance(self.options, EpisodeOptions):
             raise ValueError(f"{owner}.options must be an EpisodeOptions, got {type(self.options).__name__}")
+        self._check_configs(owner)
+
+    def _check_configs(self, owner: str) -> None:
+        """Every cell's environment configuration is valid (``SwarmEnvConfig`` refuses what would not run, e.g.
+        a ring start with too few drones, or an episode beyond its step limit), checked before any cell
+        runs: once per configuration (policies and seeds do not change it)."""
+        sweeps = list(itertools.product(*(getattr(self, s.grid) for s in SWEEPS)))
+        for backend, task, scenario, n, values in itertools.product(self.backends, self.tasks, self.scenarios,
+                                                                    self.sizes, sweeps):
+            cell = Cell(self.policies[0], task, scenario, int(n), self.seeds[0], backend,
+                        **dict(zip(SWEEP_NAMES, map(float, values), strict=True)))
+            try:
+                cell.config(self.options)
+            except ValueError as err:
+                where = "|".join(part for part in cell.key.split("|")[1:] if not part.startswith("seed="))
+                raise ValueError(f"{owner}: the cells {where} cannot run: {err}") from None
 
     @property
     def n_cells(self) -> int:

@@ -419,3 +419,20 @@ def test_fuzz_every_config_runs_or_is_refused_naming_the_field(overrides):
             penv.step({a: penv.action_space(a).sample() for a in penv.agents})
         assert len(obs) == config.n_drones and all(math.isfinite(x) for x in penv.state())
         penv.close()
+
+
+# --- the bench checks every cell's config before running any ---------------------------------------------
+@pytest.mark.parametrize(("grid", "message"), [
+    ({"scenarios": ("case4",), "sizes": (10,)}, r"cells aggregate\|case4\|n=10\|pointmass cannot run: "
+                                                r"SwarmEnvConfig\.n_drones = 10"),
+    ({"options": {"episode_seconds": 1e9}}, r"SwarmEnvConfig\.episode_seconds = 1000000000\.0"),
+    ({"delays": (1e6,)}, r"SwarmEnvConfig\.comms\.delay = 1000000\.0"),
+])
+def test_bench_grid_refuses_cells_the_env_config_refuses_before_running(grid, message, tmp_path):
+    from herdsim.envs.bench import EpisodeOptions, Grid, run_grid
+
+    options = EpisodeOptions(**grid.pop("options", {}))
+    with pytest.raises(ValueError, match=message):
+        run_grid(Grid(policies=("idle",), seeds=(0,), options=options, **grid), tmp_path / "out", workers=1,
+                 progress=False)
+    assert not (tmp_path / "out").exists()
