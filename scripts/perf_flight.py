@@ -4,11 +4,12 @@
     python -m herdsim.scripts.perf_flight --drones 50 200 --seconds 1
 
 For each swarm size it prints one Markdown row: the model build time (compose + compile, first build in
-this process), raw ``mj_step`` physics steps per second (the same model, the drones held up by a constant
-hover force, no control), the full stack hovering (altitude hold, converter, attitude loop, motor lag,
-wrench) in physics steps per second, its real-time factor, the ratio full / raw, the flight stack's own
-cost per physics step (full minus raw) and the cost per drone-step. One core, wall-clock timings; raw and
-full are timed in alternating rounds of one run, so their ratios hold on a shared machine.
+this process), raw ``mj_step`` physics steps per second (the same model from the same hovering state with
+the same applied wrench held constant, no control; best round), the full stack hovering (altitude hold,
+converter, attitude loop, motor lag, wrench) in physics steps per second, its real-time factor, the ratio
+full / raw (median over rounds), the flight stack's own cost per physics step (full minus raw) and the cost
+per drone-step. One core, wall-clock timings; raw and full are timed in alternating rounds of one run, so
+their ratios hold on a shared machine.
 
 The flight stack is compiled (:mod:`herdsim.controllers.flight_kernels`); the first swarm of the run loads or
 compiles the kernels, and ``--json PATH`` writes the rows, the mission and the issue-11 ratios (hover at
@@ -30,24 +31,24 @@ from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, build_model
 DEFAULT_SIZES = (1, 10, 50, 200, 1000)
 
 
-def _best_rates(steps: dict, budget_s: float, rounds: int = 5) -> dict[str, float]:
-    """Best calls-per-second of each callable in ``steps``, timed in alternating rounds.
+def _round_rates(steps: dict, budget_s: float, rounds: int = 15) -> dict[str, list[float]]:
+    """Calls-per-second of each callable in ``steps`` in each of ``rounds`` alternating rounds.
 
-    Each round gives every callable ``budget_s / rounds`` seconds; the best round counts (the least
-    disturbed by other processes on a shared machine).
+    Each round gives every callable ``budget_s / rounds`` seconds, one after the other, so the callables of
+    one round ran under the same load of a shared machine: their ratio in that round is fair, and the median
+    over rounds discards the disturbed ones.
     """
-    best = dict.fromkeys(steps, 0.0)
+    rates: dict[str, list[float]] = {name: [] for name in steps}
     for step in steps.values():
         step()  # warm-up
     for _ in range(rounds):
         for name, step in steps.items():
             calls, start = 0, time.perf_counter()
             while (elapsed := time.perf_counter() - start) < budget_s / rounds:
-                for _ in range(5):
-                    step()
-                calls += 5
-            best[name] = max(best[name], calls / elapsed)
-    return best
+                step()
+                calls += 1
+            rates[name].append(calls / elapsed)
+    return rates
 
 
 def measure(n: int, config: FlightConfig, budget_s: float = 1.0) -> dict[str, float]:
@@ -59,20 +60,21 @@ def measure(n: int, config: FlightConfig, budget_s: float = 1.0) -> dict[str, fl
     swarm = QuadrotorSwarm(cfg)
     z_ref = swarm.positions()[:, 2]
     acc = np.zeros((n, 2))
-    swarm.step_acceleration(acc, z_ref)  # sets the contact flag as in flight
+    for _ in range(5):
+        swarm.step_acceleration(acc, z_ref)  # sets the contact flag as in flight; a hovering state
     model, data = swarm.model, mujoco.MjData(swarm.model)
-    data.qpos[:] = swarm.data.qpos
-    data.xfrc_applied[swarm.body_ids, 2] = swarm.mass * 9.81
+    data.qpos[:], data.qvel[:] = swarm.data.qpos, swarm.data.qvel  # the same flight state, not exact rest: at
+    data.xfrc_applied[:] = swarm.data.xfrc_applied  # zero velocity mj_step is ~7 % cheaper (measured, N = 50)
 
     def raw_control_step() -> None:
         for _ in range(cfg.n_substeps):
             mujoco.mj_step(model, data)
 
-    rates = _best_rates({"raw": raw_control_step, "full": lambda: swarm.step_acceleration(acc, z_ref)},
-                        budget_s)
-    raw, full = rates["raw"] * cfg.n_substeps, rates["full"] * cfg.n_substeps
+    rates = _round_rates({"raw": raw_control_step, "full": lambda: swarm.step_acceleration(acc, z_ref)}, budget_s)
+    raw, full = max(rates["raw"]) * cfg.n_substeps, max(rates["full"]) * cfg.n_substeps  # the least disturbed
+    ratio = float(np.median(np.divide(rates["raw"], rates["full"])))  # time full / raw, round by round
     return {
-        "n": n, "build_s": build_s, "raw": raw, "full": full, "rtf": full * cfg.physics_dt, "ratio": raw / full,
+        "n": n, "build_s": build_s, "raw": raw, "full": full, "rtf": full * cfg.physics_dt, "ratio": ratio,
         "raw_us": 1e6 / raw, "full_us": 1e6 / full, "stack_us": 1e6 * (1.0 / full - 1.0 / raw),
         "us_per_drone": 1e6 / (full * n), "stack_us_per_drone": 1e6 * (1.0 / full - 1.0 / raw) / n,
     }
