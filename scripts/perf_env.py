@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ from herdsim.controllers.policies import ShepherdingPolicy
 from herdsim.envs.core import SingleWorldCore
 from herdsim.envs.gym_env import HerdGymEnv
 from herdsim.envs.pettingzoo_env import HerdParallelEnv
+from herdsim.envs.swarm_env import SwarmEnvConfig
 from herdsim.envs.tasks import reward_terms
 from herdsim.envs.vector_env import HerdVectorEnv
 
@@ -204,6 +206,11 @@ def main(argv: list[str] | None = None) -> None:
                         metavar="BxN", help="vector-env rows, worlds x drones (none: skip them)")
     parser.add_argument("--json", metavar="PATH", help="also write every row, with named fields, to this file")
     args = parser.parse_args(argv)
+    from herdsim.envs.io import user_input
+
+    with user_input():  # the env's own bounds (rate, sizes), in one line before anything is measured
+        for backend, n in itertools.product(args.backends, {*args.sizes, *(n for _, n in args.vector)}):
+            SwarmEnvConfig(backend=backend, n_drones=n, task="aggregate", control_rate_hz=args.control_rate)
     rows: list[dict] = []
     backends = [b for b in args.backends
                 if b == "pointmass" or importlib.util.find_spec("herdsim.envs.quadrotor") is not None]

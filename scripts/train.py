@@ -102,6 +102,10 @@ class Args:
         check_range("Args", "gamma", self.gamma, 0.0, 1.0, high_open=True)
         check_range("Args", "lr_floor", self.lr_floor, 0.0, 1.0)
         check_range("Args", "episode_seconds", self.episode_seconds, 0.0, low_open=True)
+        from herdsim.envs.swarm_env import SwarmEnvConfig
+
+        for n in {*self.sizes, *self.eval_sizes}:  # the env's own bounds (sizes, episode length), before training
+            SwarmEnvConfig(backend="pointmass", task="aggregate", n_drones=n, episode_seconds=self.episode_seconds)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -436,3 +436,22 @@ def test_bench_grid_refuses_cells_the_env_config_refuses_before_running(grid, me
         run_grid(Grid(policies=("idle",), seeds=(0,), options=options, **grid), tmp_path / "out", workers=1,
                  progress=False)
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["perf", "env", "--control-rate", "0.5", "--sizes", "4", "--backends", "pointmass", "--vector"],
+     "SwarmEnvConfig.control_rate_hz = 0.5 is invalid"),
+    (["train", "--episode-seconds", "1e9", "--sizes", "4", "--agents", "8"],
+     "SwarmEnvConfig.episode_seconds = 1000000000.0 is invalid"),
+])
+def test_commands_that_build_envs_refuse_what_the_env_config_refuses_in_one_line(argv, message, capsys, tmp_path):
+    from herdsim.scripts.cli import main
+
+    out = ["--out", str(tmp_path / "out")] if argv[0] == "train" else []
+    try:
+        code = main(argv + out)
+    except SystemExit as stop:
+        code = stop.code
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert code == 2 and len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "out").exists()
