@@ -398,12 +398,24 @@ OVERRIDES = st.dictionaries(st.sampled_from(sorted(PLAUSIBLE)), st.none(), min_s
     lambda keys: st.fixed_dictionaries({k: st.one_of(PLAUSIBLE[k], PLAUSIBLE[k], EDGES, JUNK) for k in keys}))
 
 
+@pytest.fixture(scope="module")
+def compiled():
+    """Both backends stepped once, so that one-time compilation (numba kernels, the scene cache) is not
+    charged to the first fuzz example's deadline."""
+    for backend in BACKENDS:
+        penv = parallel_env(backend=backend, n_drones=2)
+        penv.reset(seed=0)
+        penv.step({})
+        penv.close()
+
+
 @settings(max_examples=200, deadline=timedelta(seconds=20), derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
-@given(OVERRIDES)
-def test_fuzz_every_config_runs_or_is_refused_naming_the_field(overrides):
+@given(overrides=OVERRIDES)
+def test_fuzz_every_config_runs_or_is_refused_naming_the_field(compiled, overrides):
     """Random values of random types for one to three fields: either a ``ValueError`` that names one of
-    them (on one line), or an env that resets and steps; never another exception, never a hang."""
+    them (on one line), or an env that resets and steps; never another exception, never a hang (the
+    deadline: 20 s per example, and a hard stop after 120 s)."""
     with hang_guard(120, f"SwarmEnvConfig(**{overrides!r})"):
         try:
             config = SwarmEnvConfig(**overrides)
