@@ -90,31 +90,23 @@ class MLPActor(nn.Module):
         return sum(p.numel() for p in self.parameters())
 
 
-def save_actor(actor: MLPActor, path: str | os.PathLike, **info: Any) -> Path:
-    """Write ``actor`` as a weights-only checkpoint (atomically).
+def checkpoint_payload(actor: MLPActor, **info: Any) -> dict[str, Any]:
+    """The weights-only checkpoint of ``actor`` as plain values and tensors (what ``torch.save`` writes and
+    :func:`load_actor` reads back; the writing is the training application's, ``herdsim.scripts.train``).
 
     Args:
         actor: the actor.
-        path: destination ``.pt`` file.
         **info: extra plain values (str, int, float, bool, lists, dicts of those) stored under ``"info"``.
-
-    Returns:
-        The path written.
     """
-    from herdsim.envs.io import atomic_path
-
-    payload = {
+    return {
         "format": FORMAT, "obs_dim": actor.obs_dim, "act_dim": actor.act_dim, "hidden": list(actor.hidden),
         "activation": actor.activation, "obs_clip": actor.obs_clip, "obs_eps": actor.obs_eps,
         "state_dict": {k: v.detach().cpu().clone() for k, v in actor.state_dict().items()}, "info": info,
     }
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
-    return Path(path)
 
 
 def load_actor(path: str | os.PathLike) -> tuple[MLPActor, dict[str, Any]]:
-    """Read a checkpoint written by :func:`save_actor` without unpickling arbitrary objects.
+    """Read a checkpoint (:func:`checkpoint_payload`, saved with ``torch.save``) without unpickling arbitrary objects.
 
     Returns:
         ``(actor in eval mode, info dict)``.

@@ -290,10 +290,21 @@ class LinearDecay:
         return self.lr * max(self.floor, 1.0 - self.steps / self.total)
 
 
+def save_actor(actor: Any, path: str | os.PathLike, **info: Any) -> Path:
+    """Write ``actor`` (a :class:`~herdsim.controllers.learned.MLPActor`) as a weights-only checkpoint,
+    atomically (a reader never sees a half-written file); ``info``: extra plain values stored with it."""
+    import torch
+
+    from herdsim.controllers.learned import checkpoint_payload
+    from herdsim.envs.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        torch.save(checkpoint_payload(actor, **info), tmp)
+    return Path(path)
+
+
 def make_callback(args: Args, out: Path, deadline: float | None, meta: dict[str, Any], schedule: LinearDecay):
     from stable_baselines3.common.callbacks import BaseCallback
-
-    from herdsim.controllers.learned import save_actor
 
     episode_fields = ("agent_steps", "n", "seconds", "return", "lost", "components", "m1", "m2")
 
@@ -448,7 +459,6 @@ def train(args: Args) -> Trained:
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from herdsim.controllers.learned import save_actor
     from herdsim.envs.io import ensure_writable_dir, write_json
 
     # seeding: python, numpy and torch (SB3's helper), then one seed per env copy from one SeedSequence

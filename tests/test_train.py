@@ -21,7 +21,6 @@ from herdsim.controllers.learned import (  # noqa: E402
     MLPActor,
     load_actor,
     load_policy,
-    save_actor,
     shipped_path,
 )
 from herdsim.envs.bench import Cell, EpisodeOptions, run_cell  # noqa: E402
@@ -29,7 +28,14 @@ from herdsim.envs.core import SingleWorldCore  # noqa: E402
 from herdsim.envs.pettingzoo_env import HerdParallelEnv  # noqa: E402
 from herdsim.envs.swarm_env import SwarmEnvConfig  # noqa: E402
 from herdsim.envs.tasks import TerminationParams  # noqa: E402
-from herdsim.scripts.train import Args, TeamEpisode, command_line, default_alive_bonus, train  # noqa: E402
+from herdsim.scripts.train import (  # noqa: E402
+    Args,
+    TeamEpisode,
+    command_line,
+    default_alive_bonus,
+    save_actor,
+    train,
+)
 
 
 def read_csv(path: str) -> list[dict[str, str]]:
