@@ -18,6 +18,31 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class SwarmSpec:
+    """The constants of the paper's swarm that every layer shares (Table 1, SPEC §7): the one home of r_b,
+    r_s, m and a_max. The laws' parameters, the scenarios, the env config and the flight take their
+    defaults from :data:`PAPER`; an env's own spec is ``SwarmEnvConfig.spec``, and the scripted policies
+    built for an env (``policies.scripted_policy``) take it from there, so a policy never disagrees with
+    the env about r_s or the sectors."""
+
+    r_b: float = 1.5
+    """Body size r_b, m (a radius: 2 r_b is the touching distance, SPEC A7)."""
+    r_s: float = 8.4
+    """Sensing range r_s, m: metric neighbours, negotiation links, line-of-sight sectors."""
+    n_sectors: int = 6
+    """Number m of vision sectors."""
+    a_max: float = 4.0
+    """Bound of each horizontal acceleration component, m/s² (≈ g·tan 22°, the flight's command limit)."""
+
+    def __post_init__(self) -> None:
+        check_range("SwarmSpec", "r_b", self.r_b, 0.0, low_open=True)
+        check_range("SwarmSpec", "r_s", self.r_s, 2 * self.r_b, low_open=True)
+        if isinstance(self.n_sectors, bool) or not isinstance(self.n_sectors, (int, np.integer)) or self.n_sectors < 3:
+            raise ValueError(f"SwarmSpec.n_sectors = {self.n_sectors!r} is invalid: it must be an integer >= 3")
+        check_range("SwarmSpec", "a_max", self.a_max, 0.0, low_open=True)
+
+
+@dataclass(frozen=True)
 class SwarmState:
     """Kinematic state of the swarm as a controller sees it (paper units).
 
@@ -124,3 +149,7 @@ def as_state(positions: np.ndarray, velocities: np.ndarray, time: float = 0.0) -
             f"positions and velocities must both be (n, d) arrays with d = 2 or 3; got {p.shape} and {v.shape}"
         )
     return SwarmState(p, v, time)
+
+
+PAPER = SwarmSpec()
+"""The paper's values: r_b = 1.5 m, r_s = 8.4 m, m = 6 sectors, a_max = 4 m/s²."""

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from herdsim.controllers.base import Reference, SwarmState, check_choice, check_range
+from herdsim.controllers.base import PAPER, Reference, SwarmState, check_choice, check_range
 from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph
 from herdsim.controllers.shepherding import (
     ALIGNMENT_CHOICES,
@@ -40,9 +40,9 @@ NEIGHBOUR_CHOICES = ("line_of_sight", "metric")
 class EarlierLawParams:
     """Parameters of the reconstructed law of [11] (paper Table 1 names; readings of SPEC §11)."""
 
-    r_safe: float = 1.5
+    r_safe: float = PAPER.r_b
     """Safety radius in m (Table 1's "r_s" of [11]; plays r_b of the new scheme)."""
-    r_comm: float = 8.4
+    r_comm: float = PAPER.r_s
     """Communication radius in m (Table 1's "r_c" of [11]); must exceed 2 r_safe."""
     alpha: float = 51.0
     """α, attraction gain (Table 1)."""
@@ -56,7 +56,7 @@ class EarlierLawParams:
     """'one_plus_cos': ã → 0 at r_comm (recommended, A3); 'as_printed': eq. 16's '1 − cos'."""
     neighbours: str = "line_of_sight"
     """'line_of_sight': sum over Ñ_i (recommended, A15); 'metric': sum over all N_i within r_comm."""
-    n_sectors: int = 6
+    n_sectors: int = PAPER.n_sectors
     """Number m of vision sectors for line-of-sight neighbours (at least 3)."""
     heading: float = 0.0
     """Fixed orientation of every robot in rad, origin of the sectors (SPEC A12)."""

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from herdsim.controllers.base import Reference, SwarmState, check_choice, check_range
+from herdsim.controllers.base import PAPER, Reference, SwarmState, check_choice, check_range
 from herdsim.controllers.graph import NeighbourGraph, metric_graph
 from herdsim.controllers.shepherding import saturate
 
@@ -41,7 +41,7 @@ class OlfatiParams:
 
     d: float = 7.0
     """Desired inter-robot distance d in m (lattice spacing)."""
-    r: float = 8.4
+    r: float = PAPER.r_s
     """Interaction range r in m (= 1.2 d); must exceed d."""
     a: float = 5.0
     """a of the action function φ, 0 < a ≤ b."""

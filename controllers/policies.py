@@ -26,8 +26,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from herdsim.controllers.base import Reference, SwarmController, SwarmState
-from herdsim.controllers.earlier_law import EarlierLawController
+from herdsim.controllers.base import PAPER, Reference, SwarmController, SwarmSpec, SwarmState
+from herdsim.controllers.earlier_law import EarlierLawController, EarlierLawParams
 from herdsim.controllers.observation_layout import ObservationLayout
 from herdsim.controllers.olfati import OlfatiController, OlfatiParams
 from herdsim.controllers.shepherding import ShepherdingParams, alignment_weight, pair_force, saturate
@@ -178,19 +178,34 @@ class RandomPolicy:
         return self.rng.uniform(self.low, self.high, (self.n, self.low.shape[0])).astype(np.float32)
 
 
-def OlfatiPolicy(params: OlfatiParams | None = None) -> ControllerPolicy:
-    """Olfati-Saber flocking (Algorithm 1 by default) as a full-state policy."""
-    return ControllerPolicy(OlfatiController(params))
+def shepherding_policy(spec: SwarmSpec = PAPER) -> ShepherdingPolicy:
+    """The shepherding scheme on the observation, with ``spec``'s r_b, r_s and sectors."""
+    return ShepherdingPolicy(ShepherdingParams(r_b=spec.r_b, r_s=spec.r_s, n_sectors=spec.n_sectors))
 
 
-def EarlierLawPolicy() -> ControllerPolicy:
+def OlfatiPolicy(params: OlfatiParams | None = None, spec: SwarmSpec = PAPER) -> ControllerPolicy:
+    """Olfati-Saber flocking (Algorithm 1 by default) as a full-state policy (interaction range r = r_s)."""
+    return ControllerPolicy(OlfatiController(params or OlfatiParams(r=spec.r_s)))
+
+
+def EarlierLawPolicy(spec: SwarmSpec = PAPER) -> ControllerPolicy:
     """The reconstructed law of [11] (label "[11]-reconstructed") as a full-state policy."""
-    return ControllerPolicy(EarlierLawController())
+    return ControllerPolicy(EarlierLawController(EarlierLawParams(r_safe=spec.r_b, r_comm=spec.r_s,
+                                                                  n_sectors=spec.n_sectors)))
 
 
-SCRIPTED_POLICIES: dict[str, Callable[[], Policy]] = {
-    "shepherding": ShepherdingPolicy,
-    "olfati": OlfatiPolicy,
+def scripted_policy(name: str, spec: SwarmSpec = PAPER) -> Policy:
+    """A fresh scripted policy by name (a key of :data:`SCRIPTED_POLICIES`), built with ``spec``: pass the
+    env's ``config.spec`` so that the policy's r_s and sectors are the env's."""
+    if name not in SCRIPTED_POLICIES:
+        raise ValueError(f"unknown scripted policy {name!r}: choose one of {', '.join(map(repr, SCRIPTED_POLICIES))}")
+    return SCRIPTED_POLICIES[name](spec)
+
+
+SCRIPTED_POLICIES: dict[str, Callable[[SwarmSpec], Policy]] = {
+    "shepherding": shepherding_policy,
+    "olfati": lambda spec=PAPER: OlfatiPolicy(spec=spec),
     "earlier_law": EarlierLawPolicy,
 }
-"""Scripted policies by name (each takes no arguments; the random policy needs the action box)."""
+"""Scripted policies by name, each made from a :class:`~herdsim.controllers.base.SwarmSpec` (default: the
+paper's); the random policy needs the action box."""

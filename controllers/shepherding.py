@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from herdsim.controllers.base import Reference, SwarmState, check_choice, check_range
+from herdsim.controllers.base import PAPER, Reference, SwarmState, check_choice, check_range
 from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph, relative_velocities
 from herdsim.controllers.negotiation import NegotiationParams, Negotiator, VirtualCentre
 
@@ -27,9 +27,9 @@ ALIGNMENT_CHOICES = ("one_plus_cos", "as_printed")
 class ShepherdingParams:
     """Parameters of the shepherding law (paper Table 1 and §5.2; readings of SPEC §11)."""
 
-    r_b: float = 1.5
+    r_b: float = PAPER.r_b
     """Body size r_b in m (a radius: 2 r_b is the touching distance, SPEC A7)."""
-    r_s: float = 8.4
+    r_s: float = PAPER.r_s
     """Sensing range r_s in m; must exceed 2 r_b."""
     kappa1: float = 51.0
     """κ1, attraction gain of eq. 13."""
@@ -41,7 +41,7 @@ class ShepherdingParams:
     """κ4, herding velocity gain of eq. 14."""
     epsilon: float = 0.1
     """ε of the regularised norm ‖z‖_ε = sqrt(zᵀz + ε) (not given in the paper; SPEC A2)."""
-    n_sectors: int = 6
+    n_sectors: int = PAPER.n_sectors
     """Number m of vision sectors for line-of-sight neighbours (at least 3)."""
     heading: float = 0.0
     """Fixed orientation θ_i of every robot in rad, origin of the sectors (SPEC A12)."""

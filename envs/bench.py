@@ -56,7 +56,7 @@ from scipy import stats
 
 from herdsim.controllers.base import check_choice, check_range
 from herdsim.controllers.comms import CommsParams
-from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView
+from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView, scripted_policy
 from herdsim.controllers.sensing import SensingParams
 from herdsim.envs import metrics
 from herdsim.envs.core import SingleWorldCore
@@ -514,7 +514,7 @@ def make_policy(name: str, core: SingleWorldCore, seed: int) -> Policy:
     """
     check_policy_name(name)
     if name in SCRIPTED_POLICIES:
-        return SCRIPTED_POLICIES[name]()
+        return scripted_policy(name, core.config.spec)  # the env's r_s and sectors, never other ones
     if name == "random":
         rng = np.random.default_rng([seed, 0x5EED])
         return RandomPolicy(core.action_low, core.action_high, core.n, rng)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from herdsim.controllers.base import SwarmController, SwarmState, check_choice, check_range
+from herdsim.controllers.base import PAPER, SwarmController, SwarmState, check_choice, check_range
 from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.negotiation import NegotiationParams, stable_substeps
 from herdsim.controllers.registry import CONTROLLERS, make_controller
@@ -318,7 +318,7 @@ class FlightMission:
             p_ref, v_ref = centre.p_hat.mean(axis=0), np.zeros(2)
         row = {"time": self.time, "phase": cfg.phase(self.time)}
         row.update(metrics.snapshot(
-            p[:, :2], v[:, :2], 8.4, herding=herding if law_on else None,
+            p[:, :2], v[:, :2], PAPER.r_s, herding=herding if law_on else None,
             p_hat=centre.p_hat if (centre is not None and law_on) else None,
             v_hat=centre.v_hat if (centre is not None and law_on) else None, p_ref=p_ref, v_ref=v_ref,
         ))

@@ -21,11 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from herdsim.controllers.base import Reference, ReferenceSample, SwarmState, as_state, check_range
+from herdsim.controllers.base import PAPER, Reference, ReferenceSample, SwarmState, as_state, check_range
 from herdsim.controllers.graph import connected_components, metric_graph
-
-R_S = 8.4
-"""Sensing range r_s of the paper, metres (SPEC §7)."""
 
 INFORMED_FRACTION = 0.2
 """Fraction of robots that know the reference in the tracking example (PAPER §5.2)."""
@@ -269,7 +266,7 @@ def attachment_cloud(
     d: int = 2,
     min_separation_factor: float = 0.35,
     *,
-    r_s: float = R_S,
+    r_s: float = PAPER.r_s,
 ) -> np.ndarray:
     """Random connected cloud by consecutive attachment (the SPEC §8 generator), centred on the origin.
 
@@ -327,7 +324,7 @@ def annulus(
     min_spacing: float,
     rng: np.random.Generator,
     *,
-    r_s: float = R_S,
+    r_s: float = PAPER.r_s,
     attempts: int = 20,
 ) -> np.ndarray:
     """Random points in a ring (area-uniform, random sequential adsorption), connected under ``r_s``.
@@ -409,7 +406,7 @@ class Scenario:
     informed: np.ndarray | None = None
     reference: Reference | None = None
     duration: float = 100.0
-    r_s: float = R_S
+    r_s: float = PAPER.r_s
     description: str = ""
     reconstructed: bool = True
     require_connected: bool = True
@@ -543,7 +540,7 @@ def from_positions(
     reference: Reference | None = None,
     informed: int | np.ndarray | None = None,
     duration: float = 100.0,
-    r_s: float = R_S,
+    r_s: float = PAPER.r_s,
     name: str = "custom",
     description: str = "user-supplied initial positions",
     require_connected: bool = True,
@@ -577,28 +574,28 @@ def from_positions(
 
 
 def case1(rng: np.random.Generator, *, n: int = 10, spacing: float = 6.0, duration: float = 100.0,
-          r_s: float = R_S) -> Scenario:
+          r_s: float = PAPER.r_s) -> Scenario:
     """Fig. 3 case 1 (reconstructed): 10 robots, random cloud, attachment spacing 6 m (nn ≈ 3.4 m)."""
     return Scenario("case1", attachment_cloud(n, spacing, rng, r_s=r_s), duration=duration, r_s=r_s,
                     description=f"case 1: {n} robots, random cloud, attachment spacing {spacing} m")
 
 
 def case2(rng: np.random.Generator, *, n: int = 50, spacing: float = 8.4, duration: float = 100.0,
-          r_s: float = R_S) -> Scenario:
+          r_s: float = PAPER.r_s) -> Scenario:
     """Fig. 3 case 2 (reconstructed): 50 robots, sparse cloud, attachment spacing 8.4 m (nn ≈ 4.1 m)."""
     return Scenario("case2", attachment_cloud(n, spacing, rng, r_s=r_s), duration=duration, r_s=r_s,
                     description=f"case 2: {n} robots, sparse random cloud, attachment spacing {spacing} m")
 
 
 def case3(rng: np.random.Generator, *, n: int = 100, spacing: float = 6.0, duration: float = 100.0,
-          r_s: float = R_S) -> Scenario:
+          r_s: float = PAPER.r_s) -> Scenario:
     """Fig. 3 case 3 (reconstructed): 100 robots, dense cloud, attachment spacing 6 m (nn ≈ 2.8 m)."""
     return Scenario("case3", attachment_cloud(n, spacing, rng, r_s=r_s), duration=duration, r_s=r_s,
                     description=f"case 3: {n} robots, dense random cloud, attachment spacing {spacing} m")
 
 
 def case4(rng: np.random.Generator, *, n: int = 100, r_inner: float = 18.0, r_outer: float = 28.0,
-          min_spacing: float = 2.5, duration: float = 100.0, r_s: float = R_S) -> Scenario:
+          min_spacing: float = 2.5, duration: float = 100.0, r_s: float = PAPER.r_s) -> Scenario:
     """Fig. 3 case 4 (reconstructed): 100 robots in a ring of radii 18–28 m (leaves [11] a void)."""
     return Scenario("case4", annulus(n, r_inner, r_outer, min_spacing, rng, r_s=r_s), duration=duration,
                     r_s=r_s, description=f"case 4: {n} robots in a ring {r_inner}-{r_outer} m, "
@@ -607,7 +604,7 @@ def case4(rng: np.random.Generator, *, n: int = 100, r_inner: float = 18.0, r_ou
 
 def track(rng: np.random.Generator, *, n: int = 50, spacing: float = 6.0, n_informed: int | None = None,
           speed: float = 2.0, straight_time: float = 30.0, radius: float = 40.0, duration: float = 120.0,
-          r_s: float = R_S) -> Scenario:
+          r_s: float = PAPER.r_s) -> Scenario:
     """Fig. 4 tracking (reconstructed): 50 robots, 1/5 informed, 2 m/s straight then a 40 m circle.
 
     The start is a case-3-like cloud; the :class:`StraightThenCircle` reference starts at its centroid
@@ -665,7 +662,6 @@ def scenario_parameters(name: str) -> dict[str, object]:
 
 __all__ = [
     "INFORMED_FRACTION",
-    "R_S",
     "SCENARIOS",
     "Scenario",
     "StraightLine",

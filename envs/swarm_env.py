@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from herdsim.controllers.base import check_choice, check_range
+from herdsim.controllers.base import PAPER, SwarmSpec, check_choice, check_range
 from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.negotiation import MAX_SUBSTEPS, NegotiationParams, stable_substeps
 from herdsim.controllers.sensing import SensingParams
@@ -95,14 +95,14 @@ class SwarmEnvConfig:
     """None or 'rgb_array'."""
     render_size: tuple[int, int] = (480, 360)
     """Frame width and height in pixels, a tuple of two integers in [16, 4096]."""
-    max_acceleration: float = 4.0
+    max_acceleration: float = PAPER.a_max
     """Bound of each component of the acceleration action, m/s², in (0, 100] (as ``herdsim fly``; ≈ g·tan 22°)."""
     altitude: float = 20.0
     """Cruise altitude, swarm units, in (0, 1000] (the paper's flight: 20 m)."""
-    sensing_range: float = 8.4
+    sensing_range: float = PAPER.r_s
     """r_s: metric neighbours, negotiation links and line-of-sight sectors (paper: 8.4 m), in (0, 1000] and
     at least the spacing of the scenario's start (6 m; case 2: 8.4 m)."""
-    n_sectors: int = 6
+    n_sectors: int = PAPER.n_sectors
     """Number m of vision sectors, in [3, 36]."""
     scale: float = 1.0
     """World metres per swarm unit (SPEC §9.4), in [0.001, 1000]."""
@@ -289,6 +289,12 @@ class SwarmEnvConfig:
             raise ValueError(f"unknown environment option(s) {unknown}: valid options are {names}")
         base = {} if config is None else {name: getattr(config, name) for name in names}
         return cls(**{**base, **kwargs})
+
+    @property
+    def spec(self) -> SwarmSpec:
+        """The swarm constants of this env (r_s, m, a_max from the config; r_b the paper's): what its scripted
+        policies are built with (:func:`herdsim.controllers.policies.scripted_policy`)."""
+        return SwarmSpec(r_b=PAPER.r_b, r_s=self.sensing_range, n_sectors=self.n_sectors, a_max=self.max_acceleration)
 
     @property
     def control_dt(self) -> float:

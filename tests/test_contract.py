@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from herdsim.controllers.policies import SCRIPTED_POLICIES
+from herdsim.controllers.policies import SCRIPTED_POLICIES, scripted_policy
 from herdsim.envs.core import SwarmCore
 from herdsim.envs.swarm_env import BACKENDS, SwarmEnvConfig
 from herdsim.envs.tasks import REWARD_TERMS, TASKS
@@ -24,7 +24,7 @@ def episode(backend: str, task: str, policy_name: str, seeds: list[int]) -> dict
     _, n, steps = SIZES[backend]
     core = SwarmCore(SwarmEnvConfig(backend=backend, task=task, n_drones=n, episode_seconds=steps / 50.0),
                      n_worlds=len(seeds))
-    policies = [SCRIPTED_POLICIES[policy_name]() for _ in seeds]
+    policies = [scripted_policy(policy_name, core.config.spec) for _ in seeds]
     obs, _ = core.reset([np.random.default_rng(s) for s in seeds])
     frames, rewards, states = [obs], [], [core.state()]
     for _ in range(steps):
@@ -60,3 +60,18 @@ def test_every_task_backend_and_scripted_policy(backend, task, policy_name):
     again = episode(backend, task, policy_name, list(range(worlds)))
     np.testing.assert_array_equal(again["obs"], obs)
     np.testing.assert_array_equal(again["reward"], reward)
+
+
+def test_scripted_policies_are_built_with_the_envs_constants():
+    """One spec (r_b, r_s, m, a_max): the policies the harness makes for an env never disagree with it."""
+    from herdsim.controllers.base import PAPER
+    from herdsim.envs.bench import make_policy
+    from herdsim.envs.core import SingleWorldCore
+
+    config = SwarmEnvConfig(n_drones=6, sensing_range=10.0, n_sectors=8)
+    assert (config.spec.r_s, config.spec.n_sectors, config.spec.a_max) == (10.0, 8, PAPER.a_max)
+    policy = make_policy("shepherding", SingleWorldCore(config), seed=0)
+    assert policy.params.r_s == 10.0 and policy.layout.n_sectors == 8
+    olfati = make_policy("olfati", SingleWorldCore(config), seed=0)
+    assert olfati.controller.params.r == 10.0
+    assert scripted_policy("earlier_law", config.spec).controller.params.r_comm == 10.0

@@ -5,10 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from herdsim.controllers.base import ReferenceSample
+from herdsim.controllers.base import PAPER, ReferenceSample
 from herdsim.envs import metrics
 from herdsim.envs.scenarios import (
-    R_S,
     SCENARIOS,
     Scenario,
     StraightLine,
@@ -43,11 +42,11 @@ def test_registered_scenarios_start_connected_and_at_rest(name, seed):
     assert s.name == name
     assert s.positions.shape == (n, 2)
     assert s.n == n and s.dim == 2
-    assert metrics.n_components(s.positions, R_S) == 1
+    assert metrics.n_components(s.positions, PAPER.r_s) == 1
     assert np.all(s.velocities == 0.0)
     assert s.n_informed == n_informed
     assert s.duration == duration
-    assert s.r_s == R_S
+    assert s.r_s == PAPER.r_s
     assert s.reconstructed
     assert (s.reference is None) == (n_informed == 0)
     assert s.description
@@ -66,7 +65,7 @@ def test_overrides_and_parameters():
     assert s.n == 200 and s.duration == 150.0
     assert make_scenario("track", seed=0, n_informed=3).n_informed == 3
     assert scenario_parameters("case4") == {
-        "n": 100, "r_inner": 18.0, "r_outer": 28.0, "min_spacing": 2.5, "duration": 100.0, "r_s": R_S,
+        "n": 100, "r_inner": 18.0, "r_outer": 28.0, "min_spacing": 2.5, "duration": 100.0, "r_s": PAPER.r_s,
     }
     rng = np.random.default_rng(0)
     assert SCENARIOS["case2"](rng, n=20).n == 20  # the factories take the generator directly
@@ -106,7 +105,7 @@ def test_attachment_cloud_spacing_statistics(n, spacing, seeds, band):
         p = attachment_cloud(n, spacing, np.random.default_rng(seed))
         nn = metrics.nearest_neighbour_distances(p)
         assert nn.min() >= 0.35 * spacing - 1e-9  # rejection distance
-        assert metrics.n_components(p, R_S) == 1
+        assert metrics.n_components(p, PAPER.r_s) == 1
         np.testing.assert_allclose(p.mean(axis=0), 0.0, atol=1e-9)
         nn_means.append(nn.mean())
     assert band[0] < np.mean(nn_means) < band[1]
@@ -119,11 +118,11 @@ def test_attachment_cloud_case2_radius_band():
 
 
 def test_attachment_cloud_is_connected_at_the_spacing_limit_and_in_3d():
-    p = attachment_cloud(300, R_S, np.random.default_rng(3))
-    assert metrics.n_components(p, R_S) == 1
+    p = attachment_cloud(300, PAPER.r_s, np.random.default_rng(3))
+    assert metrics.n_components(p, PAPER.r_s) == 1
     q = attachment_cloud(200, 6.0, np.random.default_rng(3), d=3)
     assert q.shape == (200, 3)
-    assert metrics.n_components(q, R_S) == 1
+    assert metrics.n_components(q, PAPER.r_s) == 1
     assert metrics.min_pairwise_distance(q) >= 0.35 * 6.0 - 1e-9
 
 
@@ -131,7 +130,7 @@ def test_attachment_cloud_large_n():
     p = attachment_cloud(2000, 6.0, np.random.default_rng(0))
     assert p.shape == (2000, 2)
     assert metrics.min_pairwise_distance(p) >= 0.35 * 6.0 - 1e-9
-    assert metrics.n_components(p, R_S) == 1
+    assert metrics.n_components(p, PAPER.r_s) == 1
     assert 2.3 < metrics.nearest_neighbour_distances(p).mean() < 2.7  # denser as it grows (2.5 at n = 1000)
 
 
@@ -151,7 +150,7 @@ def test_annulus_layout(seed):
     assert p.shape == (100, 2)
     assert r.min() >= 18.0 and r.max() <= 28.0
     assert metrics.min_pairwise_distance(p) >= 2.5
-    assert metrics.n_components(p, R_S) == 1
+    assert metrics.n_components(p, PAPER.r_s) == 1
     assert metrics.largest_void(p) > 5.0  # the hole of radius 18 m, ≈ 6 mean spacings
 
 
