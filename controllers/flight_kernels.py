@@ -6,8 +6,11 @@ stored row-major as ``(n, 9)`` (MuJoCo's ``xmat`` layout). No Python objects, no
 
 Per control step (swarm-law rate):
 
-    altitude_hold_convert(qpos, qvel, qpos_adr, dof_adr, acc_xy, z_ref, yaw, mass, gains, mode, rot_d_t, thrust)
+    altitude_hold_convert(qpos, qvel, qpos_adr, dof_adr, acc_xy, z_ref, yaw, mass, k_pz, k_dz, g, tan_tilt, mode,
+                          rot_d_t, thrust_des)
         altitude PD a_z = k_pz (z_ref - z) - k_dz v_z, then the converter (acceleration -> R_dᵀ, thrust T)
+    save_step_start(qpos, qvel, thrust, command, qpos0, qvel0, thrust0, command0, qpos_adr, dof_adr, horizon)
+        the state a diverging step restores, and the lowest drone height ahead (floor contacts on or off)
 
 Per physics step (the 200 Hz attitude loop), one call for all drones:
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import mujoco
@@ -51,12 +52,12 @@ def _round_rates(steps: dict, budget_s: float, rounds: int = 15) -> dict[str, li
     return rates
 
 
-def measure(n: int, config: FlightConfig, budget_s: float = 1.0) -> dict[str, float]:
-    """One row of the table for ``n`` drones (see the module docstring for the columns)."""
+def _hovering(n: int, config: FlightConfig) -> tuple[Callable[[], None], Callable[[], None]]:
+    """A hovering swarm of ``n``: (one control step of the full stack, the same number of raw ``mj_step``).
+
+    The raw steps run on their own MjData copied from the swarm's hovering state and wrench (held constant).
+    """
     cfg = replace(config, n_drones=n)
-    start = time.perf_counter()
-    build_model(n, cfg)
-    build_s = time.perf_counter() - start
     swarm = QuadrotorSwarm(cfg)
     z_ref = swarm.positions()[:, 2]
     acc = np.zeros((n, 2))
@@ -70,7 +71,17 @@ def measure(n: int, config: FlightConfig, budget_s: float = 1.0) -> dict[str, fl
         for _ in range(cfg.n_substeps):
             mujoco.mj_step(model, data)
 
-    rates = _round_rates({"raw": raw_control_step, "full": lambda: swarm.step_acceleration(acc, z_ref)}, budget_s)
+    return (lambda: swarm.step_acceleration(acc, z_ref)), raw_control_step
+
+
+def measure(n: int, config: FlightConfig, budget_s: float = 1.0) -> dict[str, float]:
+    """One row of the table for ``n`` drones (see the module docstring for the columns)."""
+    cfg = replace(config, n_drones=n)
+    start = time.perf_counter()
+    build_model(n, cfg)
+    build_s = time.perf_counter() - start
+    full_step, raw_step = _hovering(n, cfg)
+    rates = _round_rates({"raw": raw_step, "full": full_step}, budget_s)
     raw, full = max(rates["raw"]) * cfg.n_substeps, max(rates["full"]) * cfg.n_substeps  # the least disturbed
     ratio = float(np.median(np.divide(rates["raw"], rates["full"])))  # time full / raw, round by round
     return {
@@ -98,6 +109,21 @@ def run(sizes: tuple[int, ...] = DEFAULT_SIZES, config: FlightConfig | None = No
     return rows
 
 
+def measure_scaling(small: int, large: int, config: FlightConfig, budget_s: float = 2.0) -> dict[str, float]:
+    """Time per drone-step at ``large`` over ``small`` drones, full stack and raw ``mj_step``, both swarms timed
+    in the same alternating rounds (median of the per-round ratios)."""
+    full_small, raw_small = _hovering(small, config)
+    full_large, raw_large = _hovering(large, config)
+    r = _round_rates({"full_small": full_small, "full_large": full_large, "raw_small": raw_small,
+                      "raw_large": raw_large}, budget_s)
+    per_drone = {k: np.asarray(v) * (small if k.endswith("small") else large) for k, v in r.items()}  # drone-steps/s
+
+    def ratio(kind: str) -> float:
+        return float(np.median(per_drone[f"{kind}_small"] / per_drone[f"{kind}_large"]))
+
+    return {"small": small, "large": large, "full": ratio("full"), "raw": ratio("raw")}
+
+
 def measure_mission(n: int = 50, seconds: float = 120.0) -> dict[str, float]:
     """The paper's mission (take-off, climb, aggregate, track; shepherding), timed without video.
 
@@ -118,18 +144,16 @@ def measure_mission(n: int = 50, seconds: float = 120.0) -> dict[str, float]:
             "components": log.summary["components_final"], "collisions": log.summary["collisions"]}
 
 
-def summary(rows: list[dict[str, float]], mission: dict | None) -> dict[str, float | None]:
+def summary(rows: list[dict[str, float]], mission: dict | None, scaling: dict | None) -> dict[str, float | None]:
     """The issue-11 ratios from one run (None where the run lacks the sizes): ``hover_50_over_raw`` (time per
     physics step of the stack hovering at N = 50 over raw ``mj_step``, target <= 1.3), ``per_drone_1000_over_50``
-    (full time per drone-step, N = 1000 over N = 50, target <= 1.2) and the same for the stack's own cost
-    (``stack_per_drone_1000_over_50``), ``mission_over_raw`` (target <= 2.0)."""
+    (full stack, time per drone-step at N = 1000 over N = 50, both in the same rounds, target <= 1.2) with
+    ``raw_per_drone_1000_over_50`` (MuJoCo alone) beside it, ``mission_over_raw`` (target <= 2.0)."""
     by_n = {r["n"]: r for r in rows}
-    both = 50 in by_n and 1000 in by_n
     return {
         "hover_50_over_raw": by_n[50]["ratio"] if 50 in by_n else None,
-        "per_drone_1000_over_50": by_n[1000]["us_per_drone"] / by_n[50]["us_per_drone"] if both else None,
-        "stack_per_drone_1000_over_50": (by_n[1000]["stack_us_per_drone"] / by_n[50]["stack_us_per_drone"]
-                                         if both else None),
+        "per_drone_1000_over_50": scaling["full"] if scaling else None,
+        "raw_per_drone_1000_over_50": scaling["raw"] if scaling else None,
         "mission_over_raw": mission["ratio"] if mission else None,
     }
 
@@ -151,6 +175,11 @@ def main(argv: list[str] | None = None) -> int:
     warm_up_s = flight_kernels.warm_up(said.append)
     print(f"flight kernels {'compiled' if said else 'loaded from the cache'} in {warm_up_s:.2f} s\n")
     rows = run(tuple(args.drones), config, args.seconds)
+    scaling = None
+    if {50, 1000} <= set(args.drones):
+        scaling = measure_scaling(50, 1000, config, 2.0 * args.seconds)
+        print(f"\nper drone-step, N = 1000 over N = 50 (same rounds): full stack {scaling['full']:.2f}, "
+              f"raw mj_step {scaling['raw']:.2f}")
     m = None
     if args.mission:
         m = measure_mission(args.mission, args.mission_seconds)
@@ -159,13 +188,14 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---:|---:|---:|---:|---:|")
         print(f"| {m['n']} drones, {m['seconds']:.0f} s | {m['rtf']:.1f} | {m['rtf_all']:.1f} | {m['ratio']:.2f} "
               f"| {m['components']} | {m['collisions']} |")
-    ratios = summary(rows, m)
+    ratios = summary(rows, m, scaling)
     print("\n" + ", ".join(f"{k} = {v:.3f}" for k, v in ratios.items() if v is not None))
     if args.json:
         from herdsim.envs.io import write_json
 
         write_json(args.json, {"benchmark": "flight", "physics_dt": config.physics_dt, "integrator": config.integrator,
-                               "kernels_warm_up_s": warm_up_s, "rows": rows, "mission": m, "ratios": ratios})
+                               "kernels_warm_up_s": warm_up_s, "rows": rows, "scaling": scaling, "mission": m,
+                               "ratios": ratios})
     return 0
 
 
