@@ -5,10 +5,13 @@
     swarm.step_acceleration(acc_xy, z_ref)          # one control step: (n, 2) m/s² world, (n,) m
     p, v = swarm.positions(), swarm.velocities()    # (n, 3) copies
 
-**Scene.** ``assets/scene.xml`` plus ``assets/quad/quad.xml`` attached N times with ``dm_control.mjcf``
+**Scene.** ``assets/scene.xml`` plus ``assets/quad/quad.xml`` attached with ``dm_control.mjcf``
 (:func:`compose_mjcf`)
-under the prefixes ``drone_0/`` ... (``drone_7/imu``, ``drone_7/root``); compiled once per
-``(n_drones, physics_dt, integrator, floor_contact, sensors)`` and cached (:func:`build_model`), so a
+under the prefixes ``drone_0/`` ... (``drone_7/imu``, ``drone_7/root``). dm_control attaches the robot
+once; :func:`replicate_drones` copies drone 0 in the XML tree to the text dm_control writes for N
+attachments, byte for byte (cold build ~0.1 s at N = 50, ~3-6 s at N = 1000, mostly MuJoCo's compiler;
+``herdsim perf scene``). The compiled scene is cached on disk as ``.mjb`` (:func:`_compiled`) and per
+``(n_drones, physics_dt, integrator, floor_contact, sensors)`` in the process (:func:`build_model`), so a
 reset restores state and never rebuilds. Drones collide with the floor only (never with each other).
 
 **One control step** (``control_dt``, the swarm-law rate) is ``control_dt / physics_dt`` physics steps:
@@ -64,13 +67,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 from dm_control import mjcf
+from lxml import etree
 
 from herdsim.assets import asset_path
 from herdsim.controllers import flight_kernels
 from herdsim.controllers.attitude import allocation_matrix, pd_gains
 from herdsim.controllers.base import check_choice, check_range
 from herdsim.controllers.converter import GRAVITY, euler_to_matrix, quat_to_matrix
-from herdsim.envs.io import write_text
+from herdsim.envs.io import atomic_path, write_text
 
 log = logging.getLogger(__name__)
 
@@ -220,14 +224,74 @@ def compose_mjcf(n_drones: int) -> mjcf.RootElement:
         robot_hover = np.asarray(hover.qpos, dtype=float) if robot_hover is None else robot_hover
         hover.remove()
         arena.attach(drone).add("freejoint", name=FRAME_JOINT)
-    side = math.ceil(math.sqrt(n_drones))
-    k = np.arange(n_drones)
-    qpos = np.tile(robot_hover, (n_drones, 1))
-    qpos[:, 0] = (k % side - (side - 1) / 2) * KEYFRAME_SPACING
-    qpos[:, 1] = (k // side - (side - 1) / 2) * KEYFRAME_SPACING
-    arena.keyframe.add("key", name="hover", qpos=qpos.ravel())
+    arena.keyframe.add("key", name="hover", qpos=hover_grid(robot_hover, n_drones))
     arena.compiler.fusestatic = True  # fuse each robot body into its frame: one body per drone, not two
     return arena
+
+
+def hover_grid(robot_hover: np.ndarray, n_drones: int) -> np.ndarray:
+    """``(7 n,)`` qpos of the ``hover`` keyframe: the robot keyframe's pose ``(7,)`` repeated, drones on a
+    square grid ``KEYFRAME_SPACING`` apart centred on the origin (x, y replaced, the rest kept)."""
+    side = math.ceil(math.sqrt(n_drones))
+    k = np.arange(n_drones)
+    qpos = np.tile(np.asarray(robot_hover, dtype=float), (n_drones, 1))
+    qpos[:, 0] = (k % side - (side - 1) / 2) * KEYFRAME_SPACING
+    qpos[:, 1] = (k // side - (side - 1) / 2) * KEYFRAME_SPACING
+    return qpos.ravel()
+
+
+def replicate_drones(one_drone_xml: str, n_drones: int) -> str:
+    """The MJCF text of the one-drone composition (``compose_mjcf(1)``) with drone 0 copied to drones
+    1 ... ``n_drones - 1``: the text :func:`compose_mjcf` writes for ``n_drones``, byte for byte
+    (``tests/test_scene_build.py``), in ~1 ms per drone instead of dm_control's 20-100 ms (which grows with
+    the scene).
+
+    In each top-level section (``default``, ``asset``, ``worldbody``, ``sensor``, ``custom``, ...) the
+    elements that refer to ``drone_0/`` in an attribute (drone 0's default class, materials, body, sensors,
+    numerics) are deep-copied after the last of them, every ``drone_0/`` reference in the copy renamed
+    ``drone_<k>/``, in drone order as dm_control writes them. Everything else (the arena, the keyframe,
+    the options) stays as it is, so the keyframe must already hold all drones.
+    """
+    prefix = DRONE_PREFIX.format(0)
+    root = etree.fromstring(one_drone_xml)
+
+    def refers(el: etree._Element) -> bool:
+        return any(prefix in value for value in el.attrib.values())
+
+    for section in root:
+        mine = [el for el in section if refers(el)]
+        if not mine:
+            continue
+        last = mine[-1]
+        for k in range(1, n_drones):
+            new_prefix = DRONE_PREFIX.format(k)
+            for el in mine:
+                copy_ = copy.deepcopy(el)
+                for node in copy_.iter():
+                    for key, value in node.attrib.items():
+                        if prefix in value:
+                            node.set(key, " ".join(new_prefix + t[len(prefix):] if t.startswith(prefix) else t
+                                                   for t in value.split(" ")))
+                copy_.tail, last.tail = last.tail, section.text  # the indentation dm_control writes
+                last.addnext(copy_)
+                last = copy_
+    return etree.tostring(root, encoding="unicode", pretty_print=True)
+
+
+def scene_xml(n_drones: int) -> str:
+    """MJCF text of the N-drone scene: :func:`compose_mjcf` with one drone (``dm_control.mjcf`` attaches
+    the robot file under ``drone_0/``) and the ``hover`` keyframe of all drones, then
+    :func:`replicate_drones`. Not cached (see :func:`composed_xml`); malformed assets raise
+    :func:`malformed_assets`' error."""
+    if n_drones < 1:
+        raise ValueError(f"n_drones must be at least 1, got {n_drones}")
+    try:
+        one = compose_mjcf(1)
+        key = one.find("key", "hover")
+        key.qpos = hover_grid(key.qpos, n_drones)  # drone 0's x, y (0, 0) are replaced; z and attitude kept
+        return replicate_drones(one.to_xml_string(), n_drones)
+    except (SyntaxError, KeyError, ValueError, AttributeError) as err:  # lxml's XMLSyntaxError is a SyntaxError
+        raise malformed_assets(err) from err
 
 
 def cache_dir() -> Path:
@@ -235,21 +299,33 @@ def cache_dir() -> Path:
     return Path(os.environ.get("HERDSIM_CACHE", Path.home() / ".cache" / "herdsim"))
 
 
-def composed_xml(n_drones: int) -> str:
-    """MJCF text of the N-drone scene, composed once (``dm_control.mjcf`` costs ~20 ms per drone) and then
-    read back from :func:`cache_dir`, keyed by the asset files, the composing code and dm_control's version."""
+def _code_bytes(code: object) -> bytes:
+    """``code`` marshalled without its line numbers (nested code objects too), so edits elsewhere in the
+    file keep the cache; the code that runs, not the file on disk."""
+    consts = tuple(_code_bytes(c) if hasattr(c, "co_code") else c for c in code.co_consts)
+    return marshal.dumps(code.replace(co_firstlineno=1, co_consts=consts))
+
+
+def _scene_cache_path(n_drones: int, suffix: str) -> Path:
+    """``cache_dir() / scene_<n>_<key><suffix>``, the key hashing the asset files, the composing code and
+    the versions of dm_control and MuJoCo (a ``.mjb`` file is only read by the MuJoCo that wrote it)."""
     digest = hashlib.sha256()
     for name in ("scene.xml", "quad/quad.xml"):
         digest.update(asset_path(name).read_bytes())
-    digest.update(marshal.dumps(compose_mjcf.__code__))  # the code that runs, not the file on disk
-    digest.update(f"{n_drones}|{importlib.metadata.version('dm-control')}".encode())
-    path = cache_dir() / f"scene_{n_drones}_{digest.hexdigest()[:16]}.xml"
+    for fn in (compose_mjcf, hover_grid, replicate_drones, scene_xml):
+        digest.update(_code_bytes(fn.__code__))
+    digest.update(f"{n_drones}|{importlib.metadata.version('dm-control')}|{mujoco.__version__}".encode())
+    return cache_dir() / f"scene_{n_drones}_{digest.hexdigest()[:16]}{suffix}"
+
+
+def composed_xml(n_drones: int) -> str:
+    """MJCF text of the N-drone scene (:func:`scene_xml`), kept in :func:`cache_dir` as
+    ``scene_<n>_<key>.xml`` and read back from there (for inspection and other tools: the model itself
+    is cached compiled, see :func:`_compiled`)."""
+    path = _scene_cache_path(n_drones, ".xml")
     if path.exists():
         return path.read_text()
-    try:
-        xml = compose_mjcf(n_drones).to_xml_string()
-    except (SyntaxError, KeyError, ValueError, AttributeError) as err:  # lxml's XMLSyntaxError is a SyntaxError
-        raise malformed_assets(err) from err
+    xml = scene_xml(n_drones)
     try:
         write_text(path, xml)
     except OSError as err:  # an unwritable cache only costs the composition next time
@@ -271,12 +347,28 @@ def malformed_assets(err: Exception) -> ValueError:
 
 @functools.lru_cache(maxsize=8)
 def _compiled(n_drones: int) -> mujoco.MjModel:
-    """The composed N-drone model with the asset files' own options (compiled once per process)."""
-    xml = composed_xml(n_drones)
+    """The composed N-drone model with the asset files' own options (built once per process).
+
+    Compiled from :func:`scene_xml` and kept in :func:`cache_dir` as MuJoCo's binary model
+    (``scene_<n>_<key>.mjb``, the same model, loaded in milliseconds); an unreadable cache file is rebuilt
+    and an unwritable cache dir only costs the build next time (both logged as warnings)."""
+    path = _scene_cache_path(n_drones, ".mjb")
+    if path.exists():
+        try:
+            return mujoco.MjModel.from_binary_path(str(path))
+        except (ValueError, OSError) as err:
+            log.warning("could not read the cached scene %s (%s); building it again", path, err)
+    xml = scene_xml(n_drones)
     try:
-        return mujoco.MjModel.from_xml_string(xml)
+        model = mujoco.MjModel.from_xml_string(xml)
     except ValueError as err:
         raise malformed_assets(err) from err
+    try:
+        with atomic_path(path) as tmp:
+            mujoco.mj_saveModel(model, str(tmp), None)
+    except OSError as err:
+        log.warning("could not cache the compiled scene at %s: %s", path, err)
+    return model
 
 
 @functools.lru_cache(maxsize=16)

@@ -9,6 +9,7 @@ TARGETS = {
     "pointmass": "herdsim.scripts.perf_pointmass",
     "flight": "herdsim.scripts.perf_flight",
     "env": "herdsim.scripts.perf_env",
+    "scene": "herdsim.scripts.perf_scene",
 }
 
 
