@@ -5,14 +5,16 @@
 
 Every measurement is a fresh Python process (``herdsim.envs.quadrotor`` imported first, its import time
 reported apart) with ``HERDSIM_CACHE`` set to a new empty folder for the cold build; the warm build is a
-second fresh process on the folder the cold one filled. Two methods, in the same run:
+second fresh process on the folder the cold one filled. The methods, in the same run:
 
 * ``old``: what herdsim did before issue 11, copied here as the baseline: ``dm_control.mjcf`` attaches the
   robot file N times (:func:`herdsim.envs.quadrotor.compose_mjcf`), the XML is cached, and every build
   compiles it (``MjModel.from_xml_string``);
 * ``new``: :func:`herdsim.envs.quadrotor.build_model`: dm_control composes the arena with one drone, the
   drone's elements are replicated in the XML tree (:func:`~herdsim.envs.quadrotor.replicate_drones`), MuJoCo
-  compiles it once and the compiled model is cached as ``.mjb``, which a warm build loads.
+  compiles it once and the compiled model is cached as ``.mjb``, which a warm build loads;
+* ``mjspec`` (only with ``--methods``, for the record): N ``mujoco.MjSpec.attach`` calls, chunked
+  (:func:`_mjspec_build`); the same model, no cache.
 
 Columns: cold and warm build seconds of each method, the cold speed-up, the part of the new cold build
 spent composing the XML (dm_control + replication; the rest is MuJoCo's compiler and writing the cache),
