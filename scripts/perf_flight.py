@@ -32,7 +32,7 @@ from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, build_model
 DEFAULT_SIZES = (1, 10, 50, 200, 1000)
 
 
-def _round_rates(steps: dict, budget_s: float, rounds: int = 15) -> dict[str, list[float]]:
+def _round_rates(steps: dict, budget_s: float, rounds: int = 40) -> dict[str, list[float]]:
     """Calls-per-second of each callable in ``steps`` in each of ``rounds`` alternating rounds.
 
     Each round gives every callable ``budget_s / rounds`` seconds, one after the other, so the callables of
