@@ -234,10 +234,14 @@ def lowest_ahead(qpos, qvel, qpos_adr, dof_adr, horizon):
 def save_step_start(qpos, qvel, thrust, command, qpos0, qvel0, thrust0, command0, qpos_adr, dof_adr, horizon):
     """Copy the state a control step may have to restore (``qpos``, ``qvel``, rotor thrusts and commands into
     the ``...0`` buffers) and return :func:`lowest_ahead` (one call where five were)."""
-    qpos0[:] = qpos
-    qvel0[:] = qvel
-    thrust0[:] = thrust
-    command0[:] = command
+    for i in range(qpos.shape[0]):  # explicit loops: slice assignment costs ~5 s of compilation
+        qpos0[i] = qpos[i]
+    for i in range(qvel.shape[0]):
+        qvel0[i] = qvel[i]
+    for k in range(thrust.shape[0]):
+        for i in range(4):
+            thrust0[k, i] = thrust[k, i]
+            command0[k, i] = command[k, i]
     return lowest_ahead(qpos, qvel, qpos_adr, dof_adr, horizon)
 
 
