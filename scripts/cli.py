@@ -29,7 +29,7 @@ from herdsim.envs.io import MissingDependencyError, UserInputError
 COMMANDS = {
     "fly": ("herdsim.scripts.fly", "fly a MuJoCo quadrotor swarm (the paper's flight study, Fig. 5)"),
     "repro": ("herdsim.scripts.repro", "reproduce the paper's numerical study (Figs. 3-4) on point masses"),
-    "bench": ("herdsim.scripts.bench", "compare policies on a grid of tasks, sizes, seeds and backends"),
+    "bench": ("herdsim.scripts.bench.cli", "compare policies on a grid of tasks, sizes, seeds and backends"),
     "train": ("herdsim.scripts.train", "train the parameter-shared PPO baseline on the aggregate task"),
     "perf": ("herdsim.scripts.perf", "speed benchmarks, printed as Markdown tables"),
     "list": ("herdsim.scripts.listing", "list registered scenarios, controllers and tasks"),

@@ -529,8 +529,10 @@ def evaluate(checkpoint: Path, sizes: tuple[int, ...], seeds: int, out: Path) ->
 
     Seeds start at 1000, away from the training envs' seeds.
     """
-    from herdsim.envs.bench import Grid, leaderboard, leaderboard_markdown, run_grid
     from herdsim.envs.io import write_text
+    from herdsim.scripts.bench.execution import run_grid
+    from herdsim.scripts.bench.grid import Grid
+    from herdsim.scripts.bench.leaderboard import leaderboard, leaderboard_markdown
 
     grid = Grid(policies=(f"learned:{checkpoint}", "shepherding"), tasks=("aggregate",), sizes=sizes,
                 seeds=tuple(range(1000, 1000 + seeds)))

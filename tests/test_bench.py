@@ -16,23 +16,13 @@ import numpy as np
 import pytest
 
 from herdsim.controllers.policies import SCRIPTED_POLICIES
-from herdsim.envs.bench import (
-    HOLD_AFTER_ENV,
-    ROW_FIELDS,
-    Cell,
-    EpisodeOptions,
-    Grid,
-    execute,
-    leaderboard,
-    leaderboard_markdown,
-    mean_interval,
-    parse_seeds,
-    run_cell,
-    run_grid,
-)
 from herdsim.envs.core import SingleWorldCore
 from herdsim.envs.swarm_env import SwarmEnvConfig
-from herdsim.scripts import bench as bench_cli
+from herdsim.scripts.bench import cli as bench_cli
+from herdsim.scripts.bench.episode import run_cell
+from herdsim.scripts.bench.execution import execute, run_grid
+from herdsim.scripts.bench.grid import HOLD_AFTER_ENV, ROW_FIELDS, Cell, EpisodeOptions, Grid, parse_seeds
+from herdsim.scripts.bench.leaderboard import leaderboard, leaderboard_markdown, mean_interval
 
 
 def direct_episode(policy_name: str, n: int, seed: int, seconds: float) -> dict[str, float]:

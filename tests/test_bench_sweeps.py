@@ -10,20 +10,12 @@ import json
 import numpy as np
 import pytest
 
-from herdsim.envs.bench import (
-    LEGACY_DEFAULTS,
-    ROW_FIELDS,
-    SWEEP_NAMES,
-    Cell,
-    EpisodeOptions,
-    Grid,
-    leaderboard,
-    leaderboard_markdown,
-    run_cell,
-    run_grid,
-)
 from herdsim.envs.faults import RandomFailures
-from herdsim.scripts import bench as bench_cli
+from herdsim.scripts.bench import cli as bench_cli
+from herdsim.scripts.bench.episode import run_cell
+from herdsim.scripts.bench.execution import run_grid
+from herdsim.scripts.bench.grid import LEGACY_DEFAULTS, ROW_FIELDS, SWEEP_NAMES, Cell, EpisodeOptions, Grid
+from herdsim.scripts.bench.leaderboard import leaderboard, leaderboard_markdown
 
 OPTIONS = EpisodeOptions(episode_seconds=3.0)
 

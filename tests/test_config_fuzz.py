@@ -20,9 +20,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from herdsim.envs.bench import MAX_CELLS, EpisodeOptions, Grid
 from herdsim.envs.flight import NESTED, MissionConfig, load_mission_config
-from herdsim.scripts import bench as bench_cli
+from herdsim.scripts.bench import cli as bench_cli
+from herdsim.scripts.bench.grid import MAX_CELLS, EpisodeOptions, Grid
 
 BUDGET_S = 60
 """Most seconds one example may take before it counts as hung (a bound for a failure, not a timing claim)."""

@@ -65,8 +65,8 @@ def test_every_task_backend_and_scripted_policy(backend, task, policy_name):
 def test_scripted_policies_are_built_with_the_envs_constants():
     """One spec (r_b, r_s, m, a_max): the policies the harness makes for an env never disagree with it."""
     from herdsim.controllers.base import PAPER
-    from herdsim.envs.bench import make_policy
     from herdsim.envs.core import SingleWorldCore
+    from herdsim.scripts.bench.episode import make_policy
 
     config = SwarmEnvConfig(n_drones=6, sensing_range=10.0, n_sectors=8)
     assert (config.spec.r_s, config.spec.n_sectors, config.spec.a_max) == (10.0, 8, PAPER.a_max)

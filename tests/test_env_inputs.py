@@ -441,7 +441,8 @@ def test_fuzz_every_config_runs_or_is_refused_naming_the_field(compiled, overrid
     ({"delays": (1e6,)}, r"SwarmEnvConfig\.comms\.delay = 1000000\.0"),
 ])
 def test_bench_grid_refuses_cells_the_env_config_refuses_before_running(grid, message, tmp_path):
-    from herdsim.envs.bench import EpisodeOptions, Grid, run_grid
+    from herdsim.scripts.bench.execution import run_grid
+    from herdsim.scripts.bench.grid import EpisodeOptions, Grid
 
     options = EpisodeOptions(**grid.pop("options", {}))
     with pytest.raises(ValueError, match=message):

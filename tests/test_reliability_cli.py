@@ -19,20 +19,12 @@ from pathlib import Path
 
 import pytest
 
-from herdsim.envs import bench as bench_module
-from herdsim.envs.bench import (
-    HOLD_AFTER_ENV,
-    MAX_CELLS,
-    ROW_FIELDS,
-    Cell,
-    EpisodeOptions,
-    Grid,
-    ResultStore,
-    parse_seeds,
-    run_cell,
-    run_grid,
-)
 from herdsim.scripts import cli as cli_module
+from herdsim.scripts.bench import store as bench_store
+from herdsim.scripts.bench.episode import run_cell
+from herdsim.scripts.bench.execution import run_grid
+from herdsim.scripts.bench.grid import HOLD_AFTER_ENV, MAX_CELLS, ROW_FIELDS, Cell, EpisodeOptions, Grid, parse_seeds
+from herdsim.scripts.bench.store import ResultStore
 from herdsim.scripts.cli import main
 
 
@@ -257,7 +249,7 @@ def test_sigkill_of_the_parent_leaves_no_worker_or_tracker(tmp_path):
 @needs_proc
 def test_a_worker_without_the_kernel_signal_still_exits_with_its_parent():
     """The portable half of the parent watch (a thread polling the parent's pid), on its own."""
-    child = ("import os, time; from herdsim.envs.bench import _die_with_parent; "
+    child = ("import os, time; from herdsim.scripts.bench.execution import _die_with_parent; "
              "_die_with_parent(os.getppid(), 0.05, pdeathsig=False); print(os.getpid(), flush=True); time.sleep(600)")
     parent = ("import subprocess, sys, time; "
               f"c = subprocess.Popen([sys.executable, '-c', {child!r}], stdout=subprocess.PIPE, text=True); "
@@ -428,7 +420,7 @@ def test_fly_bad_flags_in_one_line(tmp_path, capsys, flags, expect):
 
 
 def test_a_bug_in_a_run_keeps_its_traceback(tmp_path, monkeypatch):
-    from herdsim.scripts import bench as bench_cli
+    from herdsim.scripts.bench import cli as bench_cli
 
     def broken(*args, **kwargs):
         raise ValueError("a bug, not a user error")
@@ -448,8 +440,8 @@ def test_result_store_writes_the_json_at_open_and_close_only(tmp_path, monkeypat
     grid = Grid(policies=("idle",), sizes=(4,), seeds=tuple(range(40)), options=EpisodeOptions(episode_seconds=0.1))
     row = run_cell(Cell("idle", "aggregate", None, 4, 0, "pointmass"), grid.options)
     writes = []
-    real = bench_module.write_json
-    monkeypatch.setattr(bench_module, "write_json", lambda path, obj: (writes.append(path), real(path, obj)))
+    real = bench_store.write_json
+    monkeypatch.setattr(bench_store, "write_json", lambda path, obj: (writes.append(path), real(path, obj)))
     with ResultStore(tmp_path, grid) as store:
         opened = (tmp_path / "results.json").read_bytes()
         for seed in range(40):

@@ -15,7 +15,7 @@ Files in ``--out``: ``results.csv`` (one row per cell, flushed as each finishes)
 the name —, the delay, the noise or the failure fraction, one line per policy), ``fragmentation.png``, and
 ``videos/<cell>.mp4`` for the cells chosen with ``--video``.
 Rerunning the same command resumes: finished cells are skipped. A grid holds at most
-:data:`~herdsim.envs.bench.MAX_CELLS` cells. Every option, the TOML file and the
+:data:`~herdsim.scripts.bench.grid.MAX_CELLS` cells. Every option, the TOML file and the
 ``--video`` filters are checked before anything is written or run; SIGTERM or Ctrl-C stops the workers,
 keeps the finished cells and says so in one line (exit status 128 + the signal).
 
@@ -39,23 +39,6 @@ from typing import Any
 
 import numpy as np
 
-from herdsim.envs.bench import (
-    BASE_POLICIES,
-    DEFAULT_SCENARIO,
-    LEARNED_PREFIX,
-    RATE_FIELDS,
-    SWEEP_NAMES,
-    SWEEPS,
-    BenchInterrupted,
-    Cell,
-    Grid,
-    check_workers,
-    leaderboard,
-    leaderboard_markdown,
-    run_cell,
-    run_grid,
-    stop_on_sigterm,
-)
 from herdsim.envs.io import (
     MissingDependencyError,
     UserInputError,
@@ -64,6 +47,10 @@ from herdsim.envs.io import (
     write_json,
     write_text,
 )
+from herdsim.scripts.bench.episode import run_cell
+from herdsim.scripts.bench.execution import BenchInterrupted, check_workers, run_grid, stop_on_sigterm
+from herdsim.scripts.bench.grid import BASE_POLICIES, DEFAULT_SCENARIO, LEARNED_PREFIX, SWEEP_NAMES, SWEEPS, Cell, Grid
+from herdsim.scripts.bench.leaderboard import RATE_FIELDS, leaderboard, leaderboard_markdown
 
 log = logging.getLogger(__name__)
 
