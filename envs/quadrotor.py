@@ -43,8 +43,10 @@ control step and :class:`SimulationUnstable` is raised, so NaNs never propagate.
 changes a 20 s aggressive open-loop manoeuvre (±4 m/s², ~110 m flown) by 0.11 m / 0.03 m/s; implicitfast
 gives the same trajectory (no velocity-dependent MuJoCo forces); RK4 halves the error (0.11 m against
 an RK4 1.25 ms reference, Euler 0.21 m) at ~4.7x the MuJoCo cost (raw mj_step 137 vs 29 µs, N = 50).
-**Speed** (``herdsim perf flight``): the stack adds about one raw ``mj_step`` per physics step at N = 50
-and less per drone at N = 1000; airborne swarms skip floor collision detection (``CONTACT_MARGIN``).
+**Speed** (``herdsim perf flight``, shared 2-core machine): hovering at N = 50 a physics step of the
+compiled stack costs 1.24x a raw ``mj_step`` of the same state (the numpy stack: ~3x), at N = 1000
+1.12x, and per drone-step N = 1000 is 0.9x N = 50; airborne swarms skip floor collision detection
+(``CONTACT_MARGIN``). Cold start: ~4.5 s CPU to compile the kernels once (then cached), warm ~0.5 s.
 
 Version history: v1 — first release; v1.1 — motor cut-off, external forces, per-drone vehicle
 parameters, argument checks and the instability guard (a fault-free flight is unchanged).
