@@ -11,4 +11,14 @@ from herdsim.envs.tasks import TASKS  # noqa: E402
 
 register_envs()
 
-__all__ = ["TASKS", "HerdGymEnv", "HerdParallelEnv", "SwarmEnvConfig", "env", "parallel_env", "register_envs"]
+
+def torchrl_env(n_worlds: int = 1, **config):
+    """The native TorchRL env (:class:`herdsim.envs.torchrl_env.HerdTorchRLEnv`) of ``n_worlds`` worlds; keyword
+    arguments: ``device``, ``config`` and the fields of ``SwarmEnvConfig``. Imports torch on the first call only."""
+    from herdsim.envs.torchrl_env import HerdTorchRLEnv
+
+    return HerdTorchRLEnv(n_worlds=n_worlds, **config)
+
+
+__all__ = ["TASKS", "HerdGymEnv", "HerdParallelEnv", "SwarmEnvConfig", "env", "parallel_env", "register_envs",
+           "torchrl_env"]

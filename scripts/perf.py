@@ -10,6 +10,7 @@ TARGETS = {
     "flight": "herdsim.scripts.perf_flight",
     "env": "herdsim.scripts.perf_env",
     "scene": "herdsim.scripts.perf_scene",
+    "torchrl": "herdsim.scripts.perf_torchrl",
 }
 
 
