@@ -156,6 +156,9 @@ def main(argv: list[str] | None = None) -> None:
     natives = [row["live_agent_steps_per_s"] for row in rows if row["env"] == "native"]
     print(f"\nmedian native: {statistics.median(natives):,.0f} live agent-steps/s; median ratio native ÷ "
           f"PettingZooWrapper: {statistics.median(ratios):.1f}× (rounds: {', '.join(f'{x:.1f}' for x in ratios)})")
+    serial = [row["ratio_native_over_this"] for row in rows if row["env"] == "serial"]
+    if serial:
+        print(f"median ratio native ÷ SerialEnv of PettingZooWrappers: {statistics.median(serial):.1f}×")
     if args.json:
         from herdsim.envs.io import write_json
 
