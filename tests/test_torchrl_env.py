@@ -267,3 +267,19 @@ def test_perf_script_runs(tmp_path, capsys):
     rows = json.loads(out.read_text())["rows"]
     assert {r["env"] for r in rows} == {"core", "native", "pettingzoo"}
     assert all(r["agent_steps_per_s"] > 0 for r in rows)
+
+
+def test_group_reset_mask_resets_its_world():
+    """A ``("drones", "_reset")`` mask without the root one resets the worlds where any of its drones is flagged."""
+    env = herdsim.envs.torchrl_env(n_worlds=B, **CONFIG)
+    env.set_seed(2)
+    td = env.reset()
+    for _ in range(5):
+        td = step_mdp(env.step(env.rand_action(td)))
+    before = td.clone()
+    flags = torch.zeros(B, N, 1, dtype=torch.bool)
+    flags[2, 3] = True
+    td.set((GROUP, "_reset"), flags)
+    td = env.reset(td)
+    assert td["state"][2, -1] == 0 and (td["state"][[0, 1, 3], -1] > 0).all()
+    assert torch.equal(td[GROUP, "observation"][[0, 1, 3]], before[GROUP, "observation"][[0, 1, 3]])
