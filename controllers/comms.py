@@ -241,8 +241,10 @@ class LossyNegotiator(Negotiator):
         indptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(graph.degree, out=indptr[1:])
         incidence = csr_matrix((np.ones(e), np.arange(e), indptr), shape=(n, e))  # Σ over each robot's edges
-        samples = (sample_reference(self.reference, t + h * np.arange(params.substeps))
-                   if self.reference is not None else None)  # (substeps, d) p_t, v_t, a_t
+        offsets = h * np.arange(params.substeps)  # t: a scalar, or (n,) robot clocks (the core's worlds)
+        times = offsets + t if np.ndim(t) == 0 else offsets[:, None] + np.asarray(t)[None, :]
+        samples = (sample_reference(self.reference, times)
+                   if self.reference is not None else None)  # (substeps, d) or (substeps, n, d) p_t, v_t, a_t
         for k in range(params.substeps):
             s = links.count + k
             links.history[(s % depth) * n:(s % depth + 1) * n] = packed

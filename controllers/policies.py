@@ -30,7 +30,7 @@ from herdsim.controllers.base import PAPER, Reference, SwarmController, SwarmSpe
 from herdsim.controllers.earlier_law import EarlierLawController, EarlierLawParams
 from herdsim.controllers.observation_layout import ObservationLayout
 from herdsim.controllers.olfati import OlfatiController, OlfatiParams
-from herdsim.controllers.shepherding import ShepherdingParams, alignment_weight, pair_force, saturate
+from herdsim.controllers.shepherding import ShepherdingParams, alignment_weight, hold_roles, pair_force, saturate
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,9 +102,22 @@ class ShepherdingPolicy:
         if self.layout.n_sectors != self.params.n_sectors:
             raise ValueError(f"the layout has {self.layout.n_sectors} sectors but the law uses "
                              f"n_sectors = {self.params.n_sectors}")
+        self._roles: np.ndarray | None = None  # held roles ς (params.role_hold > 0 only)
+        self._pending: np.ndarray | None = None
 
     def reset(self, view: SwarmView | None = None) -> None:
-        """Stateless: the negotiation runs in the env, as each drone's communication layer."""
+        """Stateless with the paper's law (the negotiation runs in the env, as each drone's communication
+        layer); with ``params.role_hold > 0`` it forgets the held roles."""
+        self._roles = self._pending = None
+
+    def _held_roles(self, tested: np.ndarray, view: SwarmView | None) -> np.ndarray:
+        """The roles through the hysteresis ``params.role_hold`` (as ``ShepherdingController``; dt from the view)."""
+        dt = _require_view(view, "ShepherdingPolicy with role_hold > 0").dt
+        if self._roles is None or self._roles.shape != tested.shape:
+            self._roles, self._pending = tested, np.zeros(tested.shape[0])
+        else:
+            self._roles, self._pending = hold_roles(self._roles, self._pending, tested, dt, self.params.role_hold)
+        return self._roles
 
     def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
         """``(n, obs_dim)`` → ``(n, 2)`` float32 accelerations, m/s²."""
@@ -118,6 +131,8 @@ class ShepherdingPolicy:
         f_inter = np.einsum("nm,nmd->nd", attract, rel_pos)
         f_align = np.einsum("nm,nmd->nd", align, rel_vel)
         herding = get(obs, "herding")  # (n, 1)
+        if p.role_hold > 0.0:
+            herding = self._held_roles(herding[:, 0] > 0.5, view)[:, None].astype(float)
         f_herd = (p.kappa3 * herding * get(obs, "centre_offset") + p.kappa4 * get(obs, "centre_velocity")
                   + get(obs, "centre_acceleration"))
         return saturate(f_inter + f_herd + f_align, p.max_acceleration).astype(np.float32)

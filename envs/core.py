@@ -53,7 +53,6 @@ from herdsim.envs.backends import Backend, PointMassBackend
 from herdsim.envs.swarm_env import STATE_PER_DRONE, TIME_LIMIT, SwarmEnvConfig
 from herdsim.envs.tasks import (
     REWARD_TERMS,
-    TASKS,
     TERMINATION_CAUSES,
     Episodes,
     StepContext,
@@ -165,7 +164,7 @@ class SwarmCore:
         self.config = config
         self.n_worlds, self.n = int(n_worlds), config.n_drones
         self.dt = config.control_dt
-        self.task = TASKS[config.task]()
+        self.task = config.task_object
         self.max_steps = max(1, round(config.episode_length * config.control_rate_hz))
         self.layout = ObservationLayout(config.n_sectors)
         self.backend = make_backend(config, self.n_worlds)
@@ -194,6 +193,10 @@ class SwarmCore:
         self._obs = np.zeros((b, self.n, self.layout.size), dtype=np.float32)
         self._ended: list[str | None] = [None] * b
         self._warned_invalid = False
+        self.init_seconds = np.zeros(b)
+        """``(n_worlds,)`` how long each world's last negotiation-first phase ran, s (it stops once the world's
+        estimates agree within ``negotiation.init_tolerance``, at the latest after ``negotiation.init_time``;
+        0 without one)."""
         self.context: StepContext | None = None
         """The last step's arrays (positions, graphs, terminations), for diagnostics and benchmarks."""
 
@@ -279,11 +282,12 @@ class SwarmCore:
             raise ValueError(f"worlds must be distinct indices in [0, {self.n_worlds}); got {worlds.tolist()}")
         c, n = self.config, self.n
         episodes = []
+        layout = c.start_positions  # a user's start (SwarmEnvConfig.positions), or None: the scenario's
         rows = world_rows(worlds, n)
         starts = np.empty((worlds.size, n, 3))
         for k, rng in enumerate(rngs):  # the order of draws per generator is that of a one-world reset
             episode = self.task.episode(rng, n=n, scenario=c.scenario, r_s=c.sensing_range, altitude=c.altitude,
-                                        ground=self.ground)
+                                        ground=self.ground, layout=layout)
             episodes.append(episode)
             starts[k] = episode.positions
         self.backend.reset_worlds(rows, starts.reshape(-1, 3) * c.scale, list(rngs))
@@ -309,6 +313,7 @@ class SwarmCore:
             self.negotiator.reference = self.episodes.reference
         graph = world_metric_graph(self.positions[..., :2], self.alive, c.sensing_range)
         held = None if full else self._hold_except(rows)
+        self.init_seconds[worlds] = 0.0
         if self.negotiator.params.init_time > 0:
             self._initialise(graph, worlds)
         obs = self._observe(graph, self._altitude_error())
@@ -343,6 +348,7 @@ class SwarmCore:
         elapsed = 0.0
         clocks = np.zeros(self._alive.size)
         while elapsed < params.init_time - 1e-12 and active.any():
+            self.init_seconds[active] += self.dt
             c = self.negotiator.centre
             before = (c.p_hat.copy(), c.v_hat.copy(), c.a_hat.copy())
             after = self.negotiator.step(graph, clocks, self.dt)
@@ -367,7 +373,7 @@ class SwarmCore:
         action = np.clip(self._checked_actions(actions), self.action_low, self.action_high)
         action[~self._alive] = 0.0
         if c.action_type == "acceleration":
-            gate = self.task.horizontal_gate(self.positions[..., 2], c.altitude, self.ground).reshape(-1)
+            gate = self.task.horizontal_gate(self.positions[..., 2], c.altitude, self.ground, t=self.time).reshape(-1)
             if not gate.all():
                 action[~gate] = 0.0
             if c.scale != 1.0:
@@ -657,6 +663,11 @@ class SingleWorldCore:
     @property
     def los(self) -> NeighbourGraph | None:
         return self.batch.los
+
+    @property
+    def init_seconds(self) -> float:
+        """How long the last reset's negotiation-first phase ran, s (see :attr:`SwarmCore.init_seconds`)."""
+        return float(self.batch.init_seconds[0])
 
     @property
     def negotiator(self) -> Negotiator:

@@ -1,30 +1,48 @@
 """The paper's flight study (§5.3, Fig. 5) in MuJoCo: take-off in batches, climb, aggregate, track.
 
-The swarm law of :mod:`herdsim.controllers` (the same code as on point masses) acts on the drones'
-horizontal positions and velocities in paper units (scale s = 1 for the ~1.3 kg quadrotor, SPEC §9.4);
-its accelerations go through the converter and attitude control of
+A flight is one episode of the batched core (:class:`herdsim.envs.core.SingleWorldCore`) on the MuJoCo
+backend: :class:`MissionConfig` holds the user's options and maps them onto a
+:class:`~herdsim.envs.swarm_env.SwarmEnvConfig` (:meth:`MissionConfig.env_config`) whose task is
+:class:`~herdsim.envs.tasks.MissionTask` (``flight='mission'``) or
+:class:`~herdsim.envs.tasks.AggregateTask` (``flight='aggregate'``). The timeline lives in the task;
+:class:`FlightMission` only feeds the scripted policy's actions to the core and records what the core holds.
+
+The swarm law flies as its scripted policy (:mod:`herdsim.controllers.policies`): the shepherding scheme as
+:class:`~herdsim.controllers.policies.ShepherdingPolicy` on the drones' observations (the negotiation runs
+in the core, each drone's radio), the baselines as state-based policies reading ``core.view()``. Their
+horizontal accelerations go through the converter and attitude control of
 :class:`herdsim.envs.quadrotor.QuadrotorSwarm`, which MuJoCo steps.
 
-Timeline of the ``mission`` flight (all times configurable):
+Timeline of the ``mission`` flight (:class:`~herdsim.envs.tasks.MissionTask`, all times configurable):
 
-    0 … climb_end          batches of drones take off every ``batch_interval`` s and climb to
-                           ``altitude`` at ``climb_speed``; horizontally they hold their take-off spot
-    climb_end …            the swarm law runs (the shepherding scheme first negotiates with the drones
-                           held, its initialisation phase)
-    track_start …          the virtual centre's reference moves at ``reference_speed`` towards a target
-                           ``track_distance`` m away; 1/5 of the drones are informed
+    reset                  negotiation first (SPEC §2.3 rule 4): the drones, on the ground, negotiate the
+                           virtual centre until every estimate agrees within ``init_tolerance`` (at most
+                           ``init_max_seconds``); how long it ran is in the summary (``negotiation_init_s``)
+    0 … climb_end          batches of drones take off every ``batch_interval`` s and climb to ``altitude``
+                           at ``climb_speed``, then hover ``settle_seconds``; horizontally they hold their
+                           take-off spot (``MissionTask.gate = 'climbed'``)
+    climb_end …            the swarm law acts; the reference rests at the start centroid
+    track_start …          the reference moves at ``reference_speed`` towards a target ``track_distance`` m
+                           away along +x; 1/5 of the drones (``informed_fraction``) know it
 
 The ``aggregate`` flight starts with the swarm already hovering at altitude and only aggregates.
 
-Robustness (all optional, :class:`MissionConfig`): ``faults`` — a drone failing at ``t_f`` has its motors
-cut (it falls) and leaves the swarm law, which the survivors go on negotiating (``retain``), plus the
-network and sensing models of :mod:`herdsim.envs.faults`; ``wind`` — constant wind and gusts as drag forces
-(:mod:`herdsim.envs.disturbances`); ``vehicles`` — per-drone mass, inertia and motor randomisation. Metrics,
-collisions and the crash count cover the drones that have not failed; ``failed`` counts the others.
+Start positions: random and connected (``start_spacing``, drawn from ``seed``), or a user's
+(``positions``, :func:`herdsim.envs.layouts.load_positions`; ``herdsim fly --positions FILE``), which become
+``SwarmEnvConfig.positions``.
+
+Robustness (all optional) maps onto the core's one robustness config: ``faults`` (failures, ``comms``,
+``sensing``) → ``SwarmEnvConfig.failures/comms/sensing``, ``wind`` and ``vehicles`` → the same fields. A drone
+failing at ``t_f`` has its motors cut (it falls) and leaves the negotiation, which the survivors go on.
+Random draws (failing drones, packet fates, noise, gusts, vehicles) come from the episode's generator
+(seeded by ``seed``); the ``seed`` fields of ``FaultConfig``, ``WindConfig`` and ``VehicleRandomization``
+are not used by a flight. Metrics, collisions and the crash count cover the drones that have not failed;
+``failed`` counts the others.
 """
 
 from __future__ import annotations
 
+import copy
 import os
 import time
 from collections.abc import Callable, Mapping
@@ -32,26 +50,31 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from herdsim.controllers.base import PAPER, SwarmController, SwarmState, check_choice, check_range
+from herdsim.controllers.base import PAPER, check_choice, check_range
 from herdsim.controllers.comms import CommsParams
-from herdsim.controllers.negotiation import NegotiationParams, stable_substeps
+from herdsim.controllers.negotiation import MAX_INIT_TIME, NegotiationParams, VirtualCentre, stable_substeps
+from herdsim.controllers.policies import ControllerPolicy, Policy, ShepherdingPolicy
 from herdsim.controllers.registry import CONTROLLERS, make_controller
 from herdsim.controllers.sensing import SensingParams
-from herdsim.controllers.shepherding import ShepherdingController, ShepherdingParams
+from herdsim.controllers.shepherding import ShepherdingParams
 from herdsim.envs import metrics
-from herdsim.envs.disturbances import VehicleRandomization, WindConfig, WindField, apply_vehicles
+from herdsim.envs.core import SingleWorldCore, WorldStep
+from herdsim.envs.disturbances import VehicleRandomization, WindConfig
 from herdsim.envs.faults import FailureEvent, FailureSchedule, FaultConfig
-from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm
-from herdsim.envs.scenarios import Delayed, ToTarget, attachment_cloud, informed_mask
+from herdsim.envs.layouts import as_positions, check_spacing
+from herdsim.envs.quadrotor import FlightConfig, SimulationUnstable
+from herdsim.envs.scenarios import attachment_cloud
+from herdsim.envs.swarm_env import MAX_INIT_SUBSTEPS, TIME_LIMIT, SwarmEnvConfig
+from herdsim.envs.tasks import AggregateTask, MissionTask, Task, TerminationParams
 
 FLIGHTS = ("mission", "aggregate")
-COLLISION_MARGIN = 0.5
-"""m: two drones close by at most this much in one control step (2 × 10 m/s × 0.02 s, rounded up)."""
+ARENA_MARGIN = 1000.0
+"""m: drones farther than the track distance plus this from the origin leave the flight (out of the arena)."""
 
 
 @dataclass(frozen=True)
 class MissionConfig:
-    """One flight of the MuJoCo swarm."""
+    """One flight of the MuJoCo swarm: the user's options (see :meth:`env_config` for where each goes)."""
 
     n_drones: int = 50
     """Number of quadrotors."""
@@ -64,9 +87,10 @@ class MissionConfig:
     altitude: float = 20.0
     """Flight altitude above the ground, m (paper: 20 m)."""
     climb_speed: float = 3.0
-    """Vertical speed of the climb, m/s."""
+    """Vertical speed of the climb, m/s (``MissionTask.climb_rate``)."""
     batches: int = 5
-    """Take-off batches (paper: 'take off in batches')."""
+    """Take-off batches (paper: 'take off in batches') of ``ceil(n_drones / batches)`` drones
+    (``MissionTask.batch_size``)."""
     batch_interval: float = 1.5
     """Seconds between two batches' take-off."""
     settle_seconds: float = 3.0
@@ -76,21 +100,30 @@ class MissionConfig:
     reference_speed: float = 2.0
     """Speed of the moving reference, m/s (paper: 2 m/s)."""
     track_distance: float = 120.0
-    """Distance from the aggregated centre to the target, m (along +x)."""
+    """Distance from the start centroid to the target, m (along +x)."""
     informed_fraction: float = 0.2
     """Fraction of drones that know the reference (paper: 1/5)."""
     start_spacing: float = 6.0
-    """Attachment spacing of the random connected start positions, m (SPEC §8)."""
-    max_acceleration: float = 4.0
+    """Attachment spacing of the random connected start positions, m (SPEC §8; unused with ``positions``)."""
+    max_acceleration: float = PAPER.a_max
     """Saturation of the swarm law's horizontal acceleration, m/s² (SPEC §4.4, ~g·tan 22°)."""
     role_hold: float = 0.0
     """Shepherding only: role hysteresis, s (``ShepherdingParams.role_hold``; 0: the paper's law)."""
     collision_distance: float = 0.7
     """Two drones closer than this (centre to centre, m) count as a collision: the frame's span."""
     seed: int = 0
-    """Seed of the start positions and the informed drones."""
+    """Seed of the flight's generator: start positions, informed drones and every random fault."""
     record_every: float = 0.1
     """Metrics and trajectory sampling period, s."""
+    init_max_seconds: float = MAX_INIT_TIME
+    """Cap of the negotiation-first phase, s (default 600; it stops earlier once the estimates agree; at most
+    the time that fits ``swarm_env.MAX_INIT_SUBSTEPS`` negotiation sub-steps); 0: no such phase (the baselines,
+    which have no negotiation, never have one)."""
+    init_tolerance: float = 0.05
+    """The negotiation-first phase ends once every drone's centre estimate is within this of every other, m."""
+    positions: object = None
+    """A user's start layout, ``(n_drones, 2)`` or ``(n_drones, 3)`` m (None: random, ``start_spacing``);
+    stored as a tuple of rows."""
     physics: FlightConfig = field(default_factory=FlightConfig)
     """Quadrotor physics and low-level control (its n_drones is overridden by ``n_drones``)."""
     faults: FaultConfig | None = None
@@ -119,56 +152,88 @@ class MissionConfig:
         check_range(owner, "reference_speed", self.reference_speed, 0.0, low_open=True)
         check_range(owner, "track_distance", self.track_distance, 0.0, low_open=True)
         check_range(owner, "informed_fraction", self.informed_fraction, 0.0, 1.0, low_open=True)
-        check_range(owner, "start_spacing", self.start_spacing, 0.0, 8.4, low_open=True)
+        check_range(owner, "start_spacing", self.start_spacing, 0.0, PAPER.r_s, low_open=True)
         check_range(owner, "max_acceleration", self.max_acceleration, 0.0, low_open=True)
         check_range(owner, "role_hold", self.role_hold, 0.0)
         check_range(owner, "collision_distance", self.collision_distance, 0.0, low_open=True)
         check_range(owner, "record_every", self.record_every, 0.0, low_open=True)
+        check_range(owner, "init_max_seconds", self.init_max_seconds, 0.0, MAX_INIT_TIME)
+        check_range(owner, "init_tolerance", self.init_tolerance, 0.0, low_open=True)
         for name, kind in (("physics", FlightConfig), ("faults", FaultConfig), ("wind", WindConfig),
                            ("vehicles", VehicleRandomization)):
             value = getattr(self, name)
             if not (isinstance(value, kind) or (value is None and name != "physics")):
                 raise ValueError(f"{owner}.{name} = {value!r} is invalid: it must be a {kind.__name__}"
                                  + ("" if name == "physics" else " or None"))
+        if self.faults is not None:
+            try:
+                failing = self.faults.failure_spec.count(self.n_drones)
+            except ValueError as err:  # an index beyond the swarm
+                raise ValueError(f"{owner}.faults.failures: {err}") from None
+            if failing > self.n_drones - 2:
+                raise ValueError(f"{owner}.faults: the failure schedule leaves fewer than 2 of {self.n_drones} drones")
+        if self.positions is not None:
+            positions = as_positions(self.positions, self.n_drones, f"{owner}.positions")
+            check_spacing(positions, self.collision_distance, f"{owner}.positions", "collision_distance")
+            object.__setattr__(self, "positions", tuple(tuple(row) for row in positions.tolist()))
 
-    @property
-    def climb_end(self) -> float:
-        """When the swarm law starts, s."""
+    # --- the mapping onto the core ---------------------------------------------------------------------
+    def task(self) -> Task:
+        """The core's task with this flight's timeline."""
         if self.flight == "aggregate":
-            return 0.0
-        return (self.batches - 1) * self.batch_interval + self.altitude / self.climb_speed + self.settle_seconds
+            return AggregateTask()
+        return MissionTask(
+            speed=self.reference_speed, informed_fraction=self.informed_fraction,
+            aggregate_seconds=self.aggregate_seconds, target_offset=(float(self.track_distance), 0.0),
+            batch_size=-(-self.n_drones // self.batches), batch_interval=self.batch_interval,
+            climb_rate=self.climb_speed, settle_seconds=self.settle_seconds, gate="climbed",
+        )
 
-    @property
-    def track_start(self) -> float:
-        """When the reference starts to move, s (inf for the aggregate flight)."""
-        return self.climb_end + self.aggregate_seconds if self.flight == "mission" else float("inf")
+    def negotiation(self) -> NegotiationParams:
+        """The onboard negotiation: Table 1 gains, stable sub-steps, the negotiation-first phase's cap."""
+        base = NegotiationParams(init_tolerance=self.init_tolerance)
+        substeps = stable_substeps(self.n_drones, self.physics.control_dt, base)
+        fits = (MAX_INIT_SUBSTEPS // substeps - 1) * self.physics.control_dt  # the most the env accepts
+        cap = min(self.init_max_seconds, fits) if self.controller == "shepherding" else 0.0
+        return replace(base, substeps=substeps, init_time=cap)
 
-    def phase(self, t: float) -> str:
-        """'climb', 'aggregate' or 'track' at time ``t``."""
-        if t < self.climb_end:
-            return "climb"
-        return "aggregate" if t < self.track_start else "track"
+    def start_layout(self, rng: np.random.Generator) -> np.ndarray:
+        """``(n, 2)`` start positions: ``positions``, or a random connected cloud drawn from ``rng``."""
+        if self.positions is not None:
+            return np.array(self.positions, dtype=float)[:, :2]
+        return attachment_cloud(self.n_drones, self.start_spacing, rng, r_s=PAPER.r_s)
+
+    def env_config(self, layout: np.ndarray) -> SwarmEnvConfig:
+        """The core's configuration of this flight, starting at ``layout`` (``(n, 2)`` m)."""
+        faults = self.faults or FaultConfig()
+        failures = None
+        if faults.failures is not None or faults.failure_fraction > 0.0:
+            failures = faults.failure_spec
+        return SwarmEnvConfig(
+            backend="mujoco", n_drones=self.n_drones, task=self.flight, task_params=self.task(),
+            control_rate_hz=1.0 / self.physics.control_dt, episode_seconds=self.seconds,
+            max_acceleration=self.max_acceleration, altitude=self.altitude, negotiation=self.negotiation(),
+            # collisions are events of the flight (counted, the drones fly on); crashes end a drone
+            termination=TerminationParams(collision_distance=0.0, arena_radius=self.track_distance + ARENA_MARGIN,
+                                          ceiling=max(100.0, 5.0 * self.altitude)),
+            flight=self.physics, positions=layout, failures=failures, comms=faults.comms, sensing=faults.sensing,
+            wind=self.wind, vehicles=self.vehicles,
+        )
 
 
-def flight_controller(config: MissionConfig) -> SwarmController:
-    """The swarm law for drones: saturated, and for the shepherding scheme with its initialisation phase."""
+def flight_policy(config: MissionConfig, env: SwarmEnvConfig) -> Policy:
+    """The scripted policy of ``config.controller``, saturated at ``max_acceleration``, with the env's r_s and m:
+    the shepherding scheme on the observations, the baselines on ``core.view()``."""
+    spec = env.spec
     if config.controller == "shepherding":
-        negotiation = NegotiationParams(init_time=30.0, init_tolerance=0.05)
-        substeps = stable_substeps(config.n_drones, config.physics.control_dt, negotiation)
-        return ShepherdingController(ShepherdingParams(max_acceleration=config.max_acceleration,
-                                                       role_hold=config.role_hold),
-                                     replace(negotiation, substeps=substeps))
+        return ShepherdingPolicy(ShepherdingParams(r_b=spec.r_b, r_s=spec.r_s, n_sectors=spec.n_sectors,
+                                                   max_acceleration=config.max_acceleration,
+                                                   role_hold=config.role_hold))
     controller = make_controller(config.controller)
     params = getattr(controller, "params", None)
     if params is not None and hasattr(params, "max_acceleration"):
         controller.params = replace(params, max_acceleration=config.max_acceleration)
-    return controller
-
-
-def climb_altitude_reference(config: MissionConfig, t: float, batch: np.ndarray, ground: np.ndarray) -> np.ndarray:
-    """``(n,)`` altitude set-points during take-off: each batch ramps from the ground at ``climb_speed``."""
-    started = np.maximum(t - batch * config.batch_interval, 0.0)
-    return np.minimum(ground + config.climb_speed * started, config.altitude)
+    return ControllerPolicy(controller)
 
 
 @dataclass
@@ -186,177 +251,148 @@ class FlightLog:
 
 
 class FlightMission:
-    """Runs one :class:`MissionConfig` flight.
+    """One :class:`MissionConfig` flight on the core: the policy's actions in, the core's state recorded.
 
     ``run(on_step=...)`` calls ``on_step(mission)`` after every control step (the video writer uses it to
-    grab frames); ``on_record(row)`` receives every metrics row as it is produced.
+    grab frames); ``on_record(row)`` receives every metrics row as it is produced. ``reset()``, ``step()``,
+    ``record()`` and ``collisions()`` are the same pieces for callers with their own schedule (the soak test).
     """
 
     def __init__(self, config: MissionConfig) -> None:
         self.config = config
+        rng = np.random.default_rng(config.seed)  # the flight's one generator: the layout first, then the core
+        layout = config.start_layout(rng)
+        self._rng = rng
+        self.env_config = config.env_config(layout)
+        self.core = SingleWorldCore(self.env_config)
+        self.swarm = self.core.backend.swarm
+        """The :class:`~herdsim.envs.quadrotor.QuadrotorSwarm` the core's backend steps (model, data, state)."""
+        self.task = self.core.task
+        ground = self.core.ground if config.flight == "mission" else None
         n = config.n_drones
-        self.swarm = QuadrotorSwarm(replace(config.physics, n_drones=n))
-        self.controller = flight_controller(config)
-        self.rng = np.random.default_rng(config.seed)
-        self.time = 0.0
-        self.reference = None
-        self.informed = None
-        self.alive = np.ones(n, dtype=bool)
-        """``(n,)`` bool, drones that have not failed (the swarm law and the metrics see only these)."""
-        self._start_xy = attachment_cloud(n, config.start_spacing, self.rng)
-        self._batch = np.arange(n) * config.batches // n
-        self.rng.shuffle(self._batch)
-        self._ground = None
-        self._law_on = False
-        self._fail_time = None
-        if config.faults is not None:
-            fault_rng = config.faults.rng()
-            self._fail_time = config.faults.schedule(n, fault_rng).failure_times(n)
-            if np.count_nonzero(np.isfinite(self._fail_time)) > n - 2:
-                raise ValueError(f"MissionConfig.faults: the failure schedule leaves fewer than 2 of {n} drones")
-            config.faults.equip(self.controller, fault_rng)
-        if config.vehicles is not None:
-            apply_vehicles(self.swarm, config.vehicles.sample(n, config.vehicles.rng()))
-        self.wind = None if config.wind is None else WindField(config.wind, n, self.swarm.control_dt)
+        self.climb_end = self.task.law_start(n, config.altitude, ground) if config.flight == "mission" else 0.0
+        """When the swarm law starts, s (the task's :meth:`~herdsim.envs.tasks.MissionTask.law_start`)."""
+        self.track_start = (self.task.track_start(n, config.altitude, ground) if config.flight == "mission"
+                            else float("inf"))
+        """When the reference starts to move, s (inf for the aggregate flight)."""
+        self.policy = flight_policy(config, self.env_config)
+        self.obs: np.ndarray | None = None
+        self._lost = np.zeros(n, dtype=bool)
 
     # --- episode ---------------------------------------------------------------------------------------
+    def phase(self, t: float) -> str:
+        """'climb', 'aggregate' or 'track' at time ``t``."""
+        if t < self.climb_end - 1e-9:
+            return "climb"
+        return "aggregate" if t < self.track_start - 1e-9 else "track"
+
+    @property
+    def time(self) -> float:
+        return self.core.time
+
+    @property
+    def alive(self) -> np.ndarray:
+        """``(n,)`` bool, drones still flying in the swarm (not failed, not crashed; a view)."""
+        return self.core.alive
+
+    @property
+    def centre(self) -> VirtualCentre:
+        """The negotiated virtual centre of the drones still in the swarm (``(k, 2)`` estimates)."""
+        c, live = self.core.negotiator.centre, self.core.alive
+        return VirtualCentre(c.p_hat[live].copy(), c.v_hat[live].copy(), c.a_hat[live].copy())
+
+    @property
+    def init_seconds(self) -> float:
+        """How long the negotiation-first phase of the last reset ran, s."""
+        return self.core.init_seconds
+
     def reset(self) -> None:
-        """Drones at rest on the ground (mission) or hovering at altitude (aggregate)."""
-        cfg = self.config
-        airborne = cfg.flight == "aggregate"
-        z = np.full(cfg.n_drones, cfg.altitude if airborne else 0.0)
-        self.swarm.reset(np.column_stack([self._start_xy, z]), airborne=airborne)
-        self._ground = self.swarm.positions()[:, 2].copy()
-        self.time = 0.0
-        self.reference, self.informed = None, None
-        self.alive[:] = True
-        self._law_on = False
-        if self.wind is not None:
-            self.wind.reset(cfg.wind.rng())
-            self.swarm.external_force = self.wind.force(self.swarm.velocities())
-        self._apply_failures()
-        if airborne:
-            self._start_swarm_law()
+        """Drones at rest on the ground (mission) or hovering at altitude (aggregate); the negotiation first."""
+        self.obs, _ = self.core.reset(copy.deepcopy(self._rng))  # every reset: the same episode
+        self.policy.reset(self.core.view())
+        self._lost[:] = False
 
-    def _horizontal_state(self) -> SwarmState:
-        """Planar state of the drones that have not failed."""
-        p, v = self.swarm.positions(), self.swarm.velocities()
-        alive = self.alive
-        return SwarmState(p[alive, :2], v[alive, :2], self.time)
+    def step(self) -> WorldStep:
+        """One control step: the policy's actions on the observation (and the view), then the core's step.
 
-    def _start_swarm_law(self) -> None:
-        state = self._horizontal_state()
-        self.controller.reset(state)
-        if hasattr(self.controller, "initialise"):
-            self.controller.initialise(state, self.swarm.control_dt)
-        self._law_on = True
+        Raises:
+            SimulationUnstable: MuJoCo diverged (the core ended the episode with the state before the step).
+        """
+        result = self.core.step(self.policy(self.obs, self.core.view()))
+        reason = result.info.get("truncation_reason")
+        if reason is not None and reason != TIME_LIMIT:
+            raise SimulationUnstable(reason)
+        self.obs = result.obs
+        for cause in ("crash", "collision", "out_of_arena"):
+            self._lost |= result.causes[cause]
+        return result
 
-    def _apply_failures(self) -> None:
-        """Drones due to fail by now: motors cut, out of the swarm law from the next control step on."""
-        if self._fail_time is None:
-            return
-        failing = self.alive & (self._fail_time <= self.time + 1e-9)
-        if not failing.any():
-            return
-        self.swarm.disable(failing)
-        if self._law_on and hasattr(self.controller, "retain"):
-            self.controller.retain(~failing[self.alive])
-        self.alive &= ~failing
-
-    def _start_tracking(self) -> None:
-        cfg = self.config
-        centre = getattr(self.controller, "centre", None)
-        start = centre.p_hat.mean(axis=0) if centre is not None else self._horizontal_state().positions.mean(0)
-        self.reference = Delayed(ToTarget(start, start + np.array([cfg.track_distance, 0.0]),
-                                          cfg.reference_speed), self.time)
-        n_alive = int(self.alive.sum())
-        k = max(1, round(cfg.informed_fraction * n_alive))
-        self.informed = informed_mask(k, n_alive, has_reference=True, rng=self.rng)
-        negotiator = getattr(self.controller, "negotiator", None)
-        if negotiator is not None:
-            negotiator.set_reference(self.reference, self.informed)
-        else:
-            self.controller.reset(self._horizontal_state(), informed=self.informed, reference=self.reference)
-
-    def step(self) -> None:
-        """One control step: the swarm law (or the take-off hold) then the flight stack's physics steps."""
-        cfg = self.config
-        phase_before = cfg.phase(self.time)
-        if phase_before == "climb":
-            p, v = self.swarm.positions(), self.swarm.velocities()
-            acc = 1.0 * (self._start_xy - p[:, :2]) - 2.0 * v[:, :2]  # hold the take-off spot
-            z_ref = climb_altitude_reference(cfg, self.time, self._batch, self._ground)
-        else:
-            acc = np.zeros((cfg.n_drones, 2))
-            acc[self.alive] = self.controller(self._horizontal_state(), self.swarm.control_dt)
-            z_ref = np.full(cfg.n_drones, cfg.altitude)
-        self.swarm.step_acceleration(acc, z_ref)
-        self.time += self.swarm.control_dt
-        if self.wind is not None:  # the drag force of the next step: wind and drone velocity now
-            self.wind.step()
-            self.swarm.external_force = self.wind.force(self.swarm.velocities())
-        self._apply_failures()
-        phase_after = cfg.phase(self.time)
-        if phase_before == "climb" and phase_after != "climb":
-            self._start_swarm_law()
-        if phase_after == "track" and self.reference is None:
-            self._start_tracking()
+    def _in_swarm(self) -> np.ndarray:
+        """``(n,)`` drones in the swarm now: alive, and not due to fail (a failure at t cuts the motors at the
+        end of the step that ends at t; a flight counts the drone as failed from t on)."""
+        core = self.core
+        return core.alive & ~(core.fail_time <= core.time + 1e-9)
 
     # --- measurement -----------------------------------------------------------------------------------
     def record(self) -> dict:
-        """Scalar metrics now (horizontal swarm metrics in paper units + altitude and safety)."""
-        cfg = self.config
-        p, v = self.swarm.positions()[self.alive], self.swarm.velocities()[self.alive]
-        centre = getattr(self.controller, "centre", None)
-        herding = getattr(self.controller, "herding", None)
-        law_on = cfg.phase(self.time) != "climb"
-        p_ref = v_ref = None
-        if self.reference is not None:
-            s = self.reference(self.time)
-            p_ref, v_ref = s.position, s.velocity
-        elif centre is not None and law_on:
-            p_ref, v_ref = centre.p_hat.mean(axis=0), np.zeros(2)
-        row = {"time": self.time, "phase": cfg.phase(self.time)}
-        row.update(metrics.snapshot(
-            p[:, :2], v[:, :2], PAPER.r_s, herding=herding if law_on else None,
-            p_hat=centre.p_hat if (centre is not None and law_on) else None,
-            v_hat=centre.v_hat if (centre is not None and law_on) else None, p_ref=p_ref, v_ref=v_ref,
-        ))
+        """Scalar metrics now (horizontal swarm metrics in paper units + altitude and safety), from the core."""
+        cfg, core = self.config, self.core
+        t = core.time
+        live = self._in_swarm()
+        batch = core.batch
+        p, v = batch.positions[0][live], batch.velocities[0][live]
+        centre = core.negotiator.centre
+        p_hat, v_hat = centre.p_hat[live], centre.v_hat[live]
+        reference = core.episode.reference
+        if reference is not None:
+            s = reference(t)
+            p_ref, v_ref = np.asarray(s.position, dtype=float), np.asarray(s.velocity, dtype=float)
+        else:
+            p_ref, v_ref = p_hat.mean(axis=0), np.zeros(2)
+        tracking = self.phase(t) == "track"
+        row = {"time": t, "phase": self.phase(t)}
+        row.update(metrics.snapshot(p[:, :2], v[:, :2], self.env_config.sensing_range, herding=core.herding[live],
+                                    p_hat=p_hat, v_hat=v_hat, p_ref=p_ref, v_ref=v_ref))
         row.update(
             altitude_mean=float(p[:, 2].mean()), altitude_min=float(p[:, 2].min()),
             altitude_max=float(p[:, 2].max()), min_distance_3d=metrics.min_pairwise_distance(p),
-            tracking_error=float(np.linalg.norm(p[:, :2].mean(0) - p_ref)) if self.reference is not None
-            else float("nan"),
-            crashed=int((self.crashed() & self.alive).sum()),
+            tracking_error=float(np.linalg.norm(p[:, :2].mean(0) - p_ref)) if tracking else float("nan"),
+            crashed=int(self.crashed().sum()),
         )
-        if self._fail_time is not None:
-            row["failed"] = int((~self.alive).sum())
+        if cfg.faults is not None:
+            row["failed"] = int((~live & ~self._lost).sum())
         return row
 
     def collisions(self) -> np.ndarray:
-        """``(k, 2)`` pairs of drones that have not failed closer than the collision distance (3-D), i < j.
+        """``(k, 2)`` pairs of drones in the swarm closer than the collision distance now (3-D), i < j.
 
-        Uses the swarm law's own neighbour search when it has one: its planar distances, from the start of
-        the control step, pick candidates within a margin of what a drone can move in one step; candidates
-        are then checked in 3-D. A fresh k-d tree query otherwise.
+        Candidates come from the core's metric graph of this step (planar distances, a lower bound of the
+        3-D ones); a fresh k-d tree query before the first step.
         """
-        index = np.flatnonzero(self.alive)
-        p = self.swarm.positions()[index]
-        graph = getattr(self.controller, "graph", None)
-        if graph is None or graph.n != len(p):
-            return index[metrics.collision_pairs(p, self.config.collision_distance)]
-        close = (graph.distance < self.config.collision_distance + COLLISION_MARGIN) & (graph.i < graph.j)
+        d = self.config.collision_distance
+        inside = self._in_swarm()
+        positions = self.core.batch.positions[0]
+        ctx = self.core.context
+        if ctx is None:
+            index = np.flatnonzero(inside)
+            return index[metrics.collision_pairs(positions[index], d)]
+        graph = ctx.graph
+        close = np.flatnonzero(graph.distance < d)
         i, j = graph.i[close], graph.j[close]
-        hit = np.linalg.norm(p[i] - p[j], axis=1) < self.config.collision_distance
-        return np.column_stack([index[i[hit]], index[j[hit]]])
+        keep = (i < j) & inside[i] & inside[j]
+        i, j = i[keep], j[keep]
+        hit = np.linalg.norm(positions[i] - positions[j], axis=1) < d
+        return np.column_stack([i[hit], j[hit]])
 
     def crashed(self) -> np.ndarray:
-        """``(n,)`` drones that fell: below half the altitude once the climb is over, or flipped (failed
-        drones included: they fall by design)."""
-        if self.config.phase(self.time) == "climb":
-            return np.zeros(self.config.n_drones, dtype=bool)
+        """``(n,)`` drones lost to a crash (hit the ground, flipped, out of the arena: the core ended them), or
+        still in the swarm but below half the altitude or upside down once the climb is over."""
+        live = self._in_swarm()
+        if self.phase(self.time) == "climb":
+            return self._lost.copy()
+        p = self.core.batch.positions[0]
         upright = self.swarm.rotation_matrices()[:, 2, 2]
-        return (self.swarm.positions()[:, 2] < 0.5 * self.config.altitude) | (upright < 0.0)
+        return self._lost | (live & ((p[:, 2] < 0.5 * self.config.altitude) | (upright < 0.0)))
 
     def run(
         self,
@@ -367,9 +403,8 @@ class FlightMission:
         """Fly the whole mission; returns the log (metrics, sampled positions, collisions, summary)."""
         cfg = self.config
         self.reset()
-        dt = self.swarm.control_dt
-        total = round(cfg.seconds / dt)
-        stride = max(1, round(cfg.record_every / dt))
+        total = self.core.max_steps
+        stride = max(1, round(cfg.record_every / self.core.dt))
         log = FlightLog()
         seen: set[tuple[int, int]] = set()
         sim_wall = 0.0
@@ -385,37 +420,43 @@ class FlightMission:
         sample()
         for k in range(1, total + 1):
             start = time.perf_counter()
-            self.step()
+            result = self.step()
             sim_wall += time.perf_counter() - start
-            if cfg.phase(self.time) != "climb":
+            if self.phase(self.time) != "climb":
                 for i, j in map(tuple, self.collisions()):
                     if (i, j) not in seen:
                         seen.add((i, j))
                         log.collisions.append({"time": self.time, "pair": [int(i), int(j)]})
-            if k % stride == 0 or k == total:
+            if k % stride == 0 or k == total or result.ended:
                 sample()
             if on_step is not None:
                 on_step(self)
             if progress is not None:
                 progress(k, total)
-        log.summary = summarise(cfg, log, sim_wall)
+            if result.ended:
+                break
+        log.summary = summarise(self, log, sim_wall)
         return log
 
 
-def summarise(config: MissionConfig, log: FlightLog, sim_wall: float) -> dict:
+def summarise(mission: FlightMission, log: FlightLog, sim_wall: float) -> dict:
     """The numbers a user checks after a flight (the issue's acceptance criteria among them)."""
+    config = mission.config
     t = np.array(log.times)
     alt = np.array([r["altitude_min"] for r in log.rows]), np.array([r["altitude_max"] for r in log.rows])
-    law_on = t >= config.climb_end
-    arrival = config.track_start + config.track_distance / config.reference_speed
-    tracking = (t >= config.track_start + 15.0) & (t < arrival)  # steady: 15 s after the reference starts
+    law_on = t >= mission.climb_end - 1e-9
+    arrival = mission.track_start + config.track_distance / config.reference_speed
+    tracking = (t >= mission.track_start + 15.0) & (t < arrival)  # steady: 15 s after the reference starts
+    init_cap = mission.env_config.negotiation.init_time
     summary = {
         "controller": CONTROLLERS[config.controller].label,
         "flight": config.flight,
         "n_drones": config.n_drones,
         "seconds": config.seconds,
-        "real_time_factor": config.seconds / sim_wall if sim_wall > 0 else float("nan"),
-        "climb_end_s": config.climb_end,
+        "real_time_factor": mission.time / sim_wall if sim_wall > 0 else float("nan"),
+        "climb_end_s": mission.climb_end,
+        "negotiation_init_s": mission.init_seconds,
+        "negotiation_init_agreed": bool(init_cap > 0 and mission.init_seconds < init_cap - 1e-9),
         "altitude_min_after_climb": float(alt[0][law_on].min()) if law_on.any() else float("nan"),
         "altitude_max_after_climb": float(alt[1][law_on].max()) if law_on.any() else float("nan"),
         "components_final": int(log.rows[-1]["components"]),

@@ -29,6 +29,7 @@ from herdsim.controllers.sensing import SensingParams
 from herdsim.envs.backends import ACTION_TYPES
 from herdsim.envs.disturbances import VehicleRandomization, WindConfig
 from herdsim.envs.faults import FailureSchedule, RandomFailures
+from herdsim.envs.layouts import as_positions, check_spacing
 from herdsim.envs.scenarios import RSA_JAMMING_COVERAGE, SCENARIOS, scenario_parameters
 from herdsim.envs.tasks import (
     TASKS,
@@ -138,6 +139,15 @@ class SwarmEnvConfig:
     invalid_actions: str = "raise"
     """Actions with NaN or inf: 'raise' (ValueError, nothing changes) or 'clip' (NaN → 0, ±inf → the
     bound, one warning). Out-of-bounds finite values are always clipped to the action box."""
+    positions: Any = None
+    """A user's start layout (None: the scenario's, drawn per episode): an ``(n_drones, 2)`` or
+    ``(n_drones, 3)`` array of finite numbers, swarm units, no two drones closer than
+    ``termination.collision_distance``; every reset starts there (the informed drones and the faults are
+    still drawn per episode). The third column is not used: start heights are the task's. Stored as a
+    tuple of rows; read it as an array with ``start_positions``; files: ``herdsim.envs.layouts.load_positions``."""
+    task_params: Any = None
+    """The task with non-default fields, an instance of ``TASKS[task]`` (e.g. ``MissionTask(aggregate_seconds=35)``;
+    None: the task's defaults)."""
 
     def __post_init__(self) -> None:
         owner = "SwarmEnvConfig"
@@ -190,10 +200,40 @@ class SwarmEnvConfig:
             if getattr(self, name) is not None and self.backend != "mujoco":
                 raise ValueError(f"{owner}.{name} is only used with backend='mujoco'")
         check_choice(owner, "invalid_actions", self.invalid_actions, INVALID_ACTIONS)
-        self._check_layout(owner)
+        self._check_task_params(owner)
+        self._check_positions(owner)
+        if self.positions is None:  # the scenario's layout is drawn: it must fit
+            self._check_layout(owner)
         self._check_counts(owner)
         if self.backend == "mujoco":
             self._check_flight(owner)
+
+    def _check_task_params(self, owner: str) -> None:
+        kind = TASKS[self.task]
+        if self.task_params is not None and type(self.task_params) is not kind:
+            raise ValueError(f"{owner}.task_params = {self.task_params!r} is invalid for task = {self.task!r}: it "
+                             f"must be a {kind.__name__} or None")
+
+    def _check_positions(self, owner: str) -> None:
+        if self.positions is None:
+            return
+        if self.scenario is not None:
+            raise ValueError(f"{owner}.positions and {owner}.scenario = {self.scenario!r} are both set: give one "
+                             "start layout")
+        positions = as_positions(self.positions, self.n_drones, f"{owner}.positions")
+        check_spacing(positions, self.termination.collision_distance, f"{owner}.positions",
+                      "termination.collision_distance")
+        object.__setattr__(self, "positions", tuple(tuple(row) for row in positions.tolist()))
+
+    @property
+    def start_positions(self) -> np.ndarray | None:
+        """``positions`` as an ``(n_drones, 2 or 3)`` float array (a new one), or None."""
+        return None if self.positions is None else np.array(self.positions, dtype=float)
+
+    @property
+    def task_object(self):
+        """The task of this config: ``task_params``, or ``TASKS[task]()`` with its defaults."""
+        return TASKS[self.task]() if self.task_params is None else self.task_params
 
     def _check_layout(self, owner: str) -> None:
         """The task's start layout can be drawn at this size and sensing range (else reset() would fail)."""
@@ -306,7 +346,7 @@ class SwarmEnvConfig:
         """Episode length in s: ``episode_seconds``, or the task's default when it is None."""
         if self.episode_seconds is not None:
             return self.episode_seconds
-        return TASKS[self.task]().default_seconds(self.n_drones, self.backend, self.altitude)
+        return self.task_object.default_seconds(self.n_drones, self.backend, self.altitude)
 
     @property
     def negotiation_params(self) -> NegotiationParams:

@@ -30,9 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from herdsim.controllers.base import Reference, ReferenceSample, check_range, sample_reference
+from herdsim.controllers.base import Reference, ReferenceSample, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
-from herdsim.envs.scenarios import SCENARIOS, Delayed, StraightThenCircle, ToTarget, informed_mask
+from herdsim.envs.scenarios import INFORMED_FRACTION, SCENARIOS, Delayed, StraightThenCircle, ToTarget, informed_mask
 
 REWARD_TERMS = (
     "cohesion", "separation", "uniformity", "alignment", "effort", "connectivity", "altitude", "termination",
@@ -337,10 +337,13 @@ class Task:
 
     def episode(
         self, rng: np.random.Generator, *, n: int, scenario: str | None, r_s: float, altitude: float,
-        ground: float | None,
+        ground: float | None, layout: np.ndarray | None = None,
     ) -> Episode:
-        """Draw an episode start: a registered scenario's horizontal layout, at cruise altitude."""
-        xy = self._layout(rng, n, scenario, r_s)
+        """Draw an episode start: a registered scenario's horizontal layout, at cruise altitude.
+
+        ``layout``: ``(n, 2)`` horizontal start positions to use instead of drawing the scenario's (nothing
+        is drawn for the layout then; ``SwarmEnvConfig.positions``)."""
+        xy = self._layout(rng, n, scenario, r_s, layout)
         return Episode(self._lift(xy, altitude), np.zeros(n, bool), None, xy.mean(axis=0), np.zeros(n))
 
     def target(self, t: float, episode: Episode, positions: np.ndarray, alive: np.ndarray
@@ -359,11 +362,19 @@ class Task:
         """``(..., n)`` z_ref at time ``t`` (``(n_worlds,)`` times with :class:`Episodes`): the cruise altitude."""
         return np.full(episode.positions.shape[:-1], altitude)
 
-    def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None) -> np.ndarray:
-        """``(..., n)`` bool: drones whose horizontal command is applied (all, unless taking off)."""
+    def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None,
+                        t: np.ndarray | None = None) -> np.ndarray:
+        """``(..., n)`` bool: drones whose horizontal command is applied (all, unless taking off); ``t``:
+        ``(...,)`` episode times (the mission's ``gate='climbed'`` reads them)."""
         return np.ones(z.shape, dtype=bool)
 
-    def _layout(self, rng: np.random.Generator, n: int, scenario: str | None, r_s: float) -> np.ndarray:
+    def _layout(self, rng: np.random.Generator, n: int, scenario: str | None, r_s: float,
+                layout: np.ndarray | None = None) -> np.ndarray:
+        if layout is not None:
+            xy = np.array(np.asarray(layout, dtype=float)[:, :2])
+            if xy.shape != (n, 2):
+                raise ValueError(f"the start layout has {xy.shape[0]} positions for n = {n} drones")
+            return xy
         name = scenario or self.default_scenario
         if name not in SCENARIOS:
             raise ValueError(f"unknown scenario {name!r}: choose one of {', '.join(map(repr, SCENARIOS))}")
@@ -392,24 +403,30 @@ class TrackTask(Task):
     """Straight segment along +x before the circle, s."""
     radius: float = 40.0
     """Circle radius, swarm units."""
+    informed_fraction: float = INFORMED_FRACTION
+    """Fraction of the drones that know the reference, in (0, 1]: ``max(1, round(fraction · n))`` random ones."""
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
         check_range(owner, "speed", self.speed, 0.0, low_open=True)
         check_range(owner, "straight_time", self.straight_time, 0.0)
         check_range(owner, "radius", self.radius, 0.0, low_open=True)
+        check_range(owner, "informed_fraction", self.informed_fraction, 0.0, 1.0, low_open=True)
+
+    def _informed(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        return informed_mask(max(1, round(self.informed_fraction * n)), n, has_reference=True, rng=rng)
 
     def default_seconds(self, n: int, backend: str, altitude: float) -> float:
         return 60.0
 
     def episode(
         self, rng: np.random.Generator, *, n: int, scenario: str | None, r_s: float, altitude: float,
-        ground: float | None,
+        ground: float | None, layout: np.ndarray | None = None,
     ) -> Episode:
-        xy = self._layout(rng, n, scenario, r_s)
+        xy = self._layout(rng, n, scenario, r_s, layout)
         centroid = xy.mean(axis=0)
         reference = StraightThenCircle(centroid, self.speed, self.straight_time, self.radius)
-        informed = informed_mask(None, n, has_reference=True, rng=rng)
+        informed = self._informed(n, rng)
         return Episode(self._lift(xy, altitude), informed, reference, centroid, np.zeros(n))
 
     def target(self, t: float, episode: Episode, positions: np.ndarray, alive: np.ndarray
@@ -424,7 +441,14 @@ class MissionTask(TrackTask):
     to a target at 2 m/s. On the point-mass backend the drones start airborne (no take-off phase).
 
     Until a drone has climbed to ``gate_fraction`` of the cruise altitude the env ignores its horizontal
-    command: the task flies the take-off, not the policy.
+    command: the task flies the take-off, not the policy. With ``gate='climbed'`` (``herdsim fly``) every
+    horizontal command waits until the last batch has reached altitude and ``settle_seconds`` have passed
+    (:meth:`law_start`).
+
+    Timeline (MuJoCo; on point masses the climb takes 0 s): take-off batches every ``batch_interval`` s
+    climbing at ``climb_rate`` (:meth:`climb_seconds`), ``settle_seconds`` of hover, ``aggregate_seconds``
+    with the reference held at the initial centroid, then the reference moves to ``target_offset`` at
+    ``speed`` (:meth:`track_start`).
     """
 
     name = "mission"
@@ -441,10 +465,17 @@ class MissionTask(TrackTask):
     climb_rate: float = 3.0
     """Climb speed of the altitude reference, m/s (MuJoCo)."""
     gate_fraction: float = 0.5
-    """Horizontal commands act once z ≥ ground + gate_fraction·(altitude − ground)."""
+    """Horizontal commands act once z ≥ ground + gate_fraction·(altitude − ground) (``gate='altitude'``)."""
+    settle_seconds: float = 0.0
+    """Hover after the last batch reached altitude, before the aggregation time starts, s."""
+    gate: str = "altitude"
+    """When horizontal commands act: 'altitude' (per drone, above ``gate_fraction``) or 'climbed' (every
+    drone from :meth:`law_start` on; before, the drones hold their take-off spots)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        check_range("MissionTask", "settle_seconds", self.settle_seconds, 0.0)
+        check_choice("MissionTask", "gate", self.gate, ("altitude", "climbed"))
         check_range("MissionTask", "aggregate_seconds", self.aggregate_seconds, 0.0)
         check_range("MissionTask", "batch_size", self.batch_size, 1)
         check_range("MissionTask", "batch_interval", self.batch_interval, 0.0)
@@ -458,22 +489,30 @@ class MissionTask(TrackTask):
         batches = math.ceil(n / self.batch_size)
         return (batches - 1) * self.batch_interval + max(altitude - ground, 0.0) / self.climb_rate
 
+    def law_start(self, n: int, altitude: float, ground: float | None) -> float:
+        """When every drone has climbed and settled, s (0 when starting airborne)."""
+        return 0.0 if ground is None else self.climb_seconds(n, altitude, ground) + self.settle_seconds
+
+    def track_start(self, n: int, altitude: float, ground: float | None) -> float:
+        """When the reference starts to move, s."""
+        return self.law_start(n, altitude, ground) + self.aggregate_seconds
+
     def default_seconds(self, n: int, backend: str, altitude: float) -> float:
-        climb = self.climb_seconds(n, altitude, 0.0) if backend == "mujoco" else 0.0
+        climb = self.law_start(n, altitude, 0.0) if backend == "mujoco" else 0.0
         travel = math.hypot(*self.target_offset) / self.speed
         return climb + self.aggregate_seconds + travel + 10.0
 
     def episode(
         self, rng: np.random.Generator, *, n: int, scenario: str | None, r_s: float, altitude: float,
-        ground: float | None,
+        ground: float | None, layout: np.ndarray | None = None,
     ) -> Episode:
-        xy = self._layout(rng, n, scenario, r_s)
+        xy = self._layout(rng, n, scenario, r_s, layout)
         centroid = xy.mean(axis=0)
         start_z = altitude if ground is None else ground
         takeoff = np.zeros(n) if ground is None else (np.arange(n) // self.batch_size) * self.batch_interval
-        delay = self.climb_seconds(n, altitude, ground) + self.aggregate_seconds
+        delay = self.track_start(n, altitude, ground)
         reference = Delayed(ToTarget(centroid, centroid + np.asarray(self.target_offset), self.speed), delay)
-        informed = informed_mask(None, n, has_reference=True, rng=rng)
+        informed = self._informed(n, rng)
         return Episode(self._lift(xy, start_z), informed, reference, centroid, takeoff)
 
     def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:
@@ -481,9 +520,15 @@ class MissionTask(TrackTask):
         climbed = self.climb_rate * np.maximum(np.asarray(t, dtype=float)[..., None] - episode.takeoff_time, 0.0)
         return np.minimum(start + climbed, np.maximum(start, altitude))
 
-    def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None) -> np.ndarray:
+    def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None,
+                        t: np.ndarray | None = None) -> np.ndarray:
         if ground is None:
             return np.ones(z.shape, dtype=bool)
+        if self.gate == "climbed":
+            if t is None:
+                raise ValueError("MissionTask(gate='climbed') needs the episode times t")
+            start = self.law_start(z.shape[-1], altitude, ground)
+            return np.broadcast_to((np.asarray(t, dtype=float) >= start - 1e-9)[..., None], z.shape)
         return z >= ground + self.gate_fraction * (altitude - ground)
 
 

@@ -1,6 +1,11 @@
 """``herdsim fly``: fly a MuJoCo quadrotor swarm and write metrics, plots and a video.
 
     herdsim fly --drones 50 --controller shepherding --seconds 120 --video results/fly/swarm.mp4
+    herdsim fly --positions start.csv --seconds 60     # start from a file: n×2 or n×3 m, .npy or .csv
+
+The flight is one episode of the batched core (``herdsim.envs.flight``): the shepherding scheme negotiates
+first (until the drones' estimates agree; ``negotiation_init_s`` in the summary), then takes off, climbs,
+aggregates and tracks.
 
 Files in ``--out``: ``metrics.csv`` (one row per sample, written as the flight goes; named
 ``metrics.csv.partial`` until the flight ends), ``summary.json``, ``trajectory.npz``, ``collisions.json``,
@@ -37,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="'mission': take-off, climb, aggregate, track (paper Fig. 5); 'aggregate': hover start")
     parser.add_argument("--seconds", type=float, default=None, help="flight duration in s (default: 120)")
     parser.add_argument("--seed", type=int, default=None, help="start positions and informed drones (default: 0)")
+    parser.add_argument("--positions", default=None, metavar="FILE",
+                        help="start positions from a .npy or .csv file (n rows of x, y or x, y, z in m; z is not "
+                             "used: the drones take off from the ground); the number of drones is n unless "
+                             "--drones says the same")
     parser.add_argument("--control-hz", type=float, default=None,
                         help="swarm-law rate in Hz (default: 50; the attitude loop runs at the 200 Hz physics rate)")
     parser.add_argument("--out", default="results/fly", help="output folder (default: %(default)s)")
@@ -74,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from herdsim.envs.flight import FlightMission, MissionConfig, load_mission_config
+    from herdsim.envs.layouts import check_spacing, load_positions
 
     if args.control_hz is not None and not (math.isfinite(args.control_hz) and args.control_hz > 0.0):
         raise UserInputError(f"--control-hz {args.control_hz:g} is invalid: give a rate in Hz > 0 that divides the "
@@ -86,6 +96,9 @@ def run(args: argparse.Namespace) -> int:
         given = {name: value for name, value in (("n_drones", args.drones), ("controller", args.controller),
                                                  ("flight", args.flight), ("seconds", args.seconds),
                                                  ("seed", args.seed)) if value is not None}
+        if args.positions is not None:
+            given.update(_positions_option(args.positions, args.drones, base.collision_distance,
+                                           load_positions, check_spacing))
         physics = base.physics if args.control_hz is None else replace(base.physics,
                                                                         control_dt=1.0 / args.control_hz)
         config = replace(base, physics=physics, **given)
@@ -135,11 +148,30 @@ def run(args: argparse.Namespace) -> int:
     write_json(out / "collisions.json", log.collisions)
     write_npz(out / "trajectory.npz", times=np.array(log.times), positions=np.stack(log.positions))
     if not args.no_plots:
+        from types import SimpleNamespace
+
         from herdsim.scripts import figures
 
-        figures.draw_flight(out, log, config)
+        timeline = SimpleNamespace(n_drones=config.n_drones, controller=config.controller, altitude=config.altitude,
+                                   collision_distance=config.collision_distance, climb_end=mission.climb_end,
+                                   track_start=mission.track_start)
+        figures.draw_flight(out, log, timeline)
     print(format_summary(log.summary))
     return 0
+
+
+def _positions_option(path: str, drones: int | None, collision_distance: float, load, check_spacing) -> dict:
+    """``{'positions': (n, k) array, 'n_drones': n}`` from ``--positions FILE``; one-line errors name the file."""
+    where = f"--positions {path!r}"
+    try:
+        positions = load(path)
+    except FileNotFoundError as err:
+        raise UserInputError(f"{where}: {err}") from None
+    if drones is not None and drones != len(positions):
+        raise UserInputError(f"{where} holds {len(positions)} start positions but --drones is {drones}: give one "
+                             "row per drone (or leave --drones out)")
+    check_spacing(positions, collision_distance, where, "the collision distance")
+    return {"positions": positions, "n_drones": len(positions)}
 
 
 def _config_dict(config) -> dict:

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from herdsim.envs.flight import FlightMission, MissionConfig, climb_altitude_reference
+from herdsim.envs.flight import FlightMission, MissionConfig
 from herdsim.scripts.cli import main
 
 
@@ -35,7 +35,7 @@ def test_swarm_aggregates_compactly(mission_log):
     mission, log = mission_log
     t = np.array(log.times)
     m2 = log.series("m2")
-    assert m2[t >= mission.config.track_start - 1].max() < 0.5 * m2[0]  # from a ~22 m spread to a tight disc
+    assert m2[t >= mission.track_start - 1].max() < 0.5 * m2[0]  # from a ~22 m spread to a tight disc
     assert log.summary["m1_final"] < 0.1
 
 
@@ -46,11 +46,12 @@ def test_swarm_tracks_the_moving_reference(mission_log):
 
 
 def test_take_off_in_batches_ramps_each_batch_in_turn():
-    cfg = MissionConfig(batches=3, batch_interval=2.0, climb_speed=2.0, altitude=20.0)
-    batch = np.array([0, 1, 2])
-    z = climb_altitude_reference(cfg, 3.0, batch, np.zeros(3))
+    cfg = MissionConfig(n_drones=3, batches=3, batch_interval=2.0, climb_speed=2.0, altitude=20.0)
+    task = cfg.task()  # the flight's timeline is the core's MissionTask
+    episode = task.episode(np.random.default_rng(0), n=3, scenario=None, r_s=8.4, altitude=20.0, ground=0.0)
+    z = task.altitude_reference(3.0, episode, 20.0)
     np.testing.assert_allclose(z, [6.0, 2.0, 0.0])
-    assert np.all(climb_altitude_reference(cfg, 60.0, batch, np.zeros(3)) == 20.0)
+    assert np.all(task.altitude_reference(60.0, episode, 20.0) == 20.0)
 
 
 @pytest.mark.parametrize(("kwargs", "field"), [({"n_drones": 1}, "n_drones"), ({"controller": "boids"}, "controller"),

@@ -58,7 +58,7 @@ def test_survivors_stay_one_swarm_without_collisions(failure_flight):
 
 def test_negotiation_goes_on_among_the_survivors(failure_flight):
     mission, log = failure_flight
-    centre = mission.controller.centre
+    centre = mission.centre  # the survivors' estimates of the core's negotiation
     assert centre.p_hat.shape == (45, 2)
     assert log.series("negotiation_pos_error")[-1] < 1e-3  # one agreed centre (measured < 1e-6 m)
     assert np.abs(centre.v_hat).max() < 1e-3
@@ -71,7 +71,7 @@ def test_failures_before_the_law_starts_leave_it_the_survivors():
                            faults=FaultConfig(failures=FailureSchedule.at(0.0, [0, 1])))
     mission = FlightMission(config)
     log = mission.run()
-    assert mission.controller.centre.p_hat.shape == (6, 2)
+    assert mission.centre.p_hat.shape == (6, 2)
     assert log.rows[0]["failed"] == 2 and log.summary["crashed"] == 0
 
 
@@ -90,9 +90,10 @@ def test_disabled_drone_falls_freely_and_reset_restores_it():
 
 
 def test_mission_fault_config_reaches_the_controller():
-    """A FaultConfig with a lossy network installs the lossy negotiator in the flight's swarm law."""
+    """A FaultConfig with a lossy network installs the lossy negotiator in the flight's core."""
     mission = FlightMission(MissionConfig(n_drones=4, faults=FaultConfig(comms=CommsParams(loss=0.2))))
-    assert isinstance(mission.controller.negotiator, LossyNegotiator)
+    mission.reset()
+    assert isinstance(mission.core.negotiator, LossyNegotiator)
 
 
 def test_too_many_failures_are_refused():
