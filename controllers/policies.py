@@ -9,7 +9,8 @@ A learned policy is any object with this call shape. What each scripted policy r
 
 - :class:`ShepherdingPolicy`: the local observation only (layout in
   :mod:`herdsim.controllers.observation_layout`): sector neighbours, the negotiated centre offsets and â,
-  the herding flag. It reproduces :class:`~herdsim.controllers.shepherding.ShepherdingController` exactly.
+  the herding flag. It reproduces :class:`~herdsim.controllers.shepherding.ShepherdingController` up to
+  float32 rounding (``from_state=True``: bit for bit, from the env's full state).
 - :class:`ControllerPolicy` (Olfati-Saber, the [11] reconstruction): the full state in the env's
   :class:`SwarmView`, because those laws sum over *all* metric neighbours within their range (not only
   the m line-of-sight ones the observation holds), and Olfati's Algorithm 2 knows the reference.
@@ -28,9 +29,18 @@ import numpy as np
 
 from herdsim.controllers.base import PAPER, Reference, SwarmController, SwarmSpec, SwarmState
 from herdsim.controllers.earlier_law import EarlierLawController, EarlierLawParams
+from herdsim.controllers.graph import NeighbourGraph
+from herdsim.controllers.negotiation import VirtualCentre
 from herdsim.controllers.observation_layout import ObservationLayout
 from herdsim.controllers.olfati import OlfatiController, OlfatiParams
-from herdsim.controllers.shepherding import ShepherdingParams, alignment_weight, hold_roles, pair_force, saturate
+from herdsim.controllers.shepherding import (
+    ShepherdingParams,
+    alignment_weight,
+    hold_roles,
+    pair_force,
+    saturate,
+    shepherding_acceleration,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,6 +55,11 @@ class SwarmView:
         dt: control period, s.
         informed: ``(n,)`` bool, drones that know ``reference``.
         reference: the episode's reference, or None.
+        centre: the negotiated estimates p̂, v̂, â (``(n, 2)`` each) that the current observation holds, or
+            None where the env does not give them.
+        los: the line-of-sight graph of the current observation over the world's n drones (local indices),
+            or None (not given, or drones sense with noise: their sectors come from measurements).
+        herding: ``(n,)`` bool role flags ς of the current observation's line-of-sight test, or None.
     """
 
     positions: np.ndarray
@@ -54,6 +69,9 @@ class SwarmView:
     dt: float
     informed: np.ndarray
     reference: Reference | None = None
+    centre: VirtualCentre | None = None
+    los: NeighbourGraph | None = None
+    herding: np.ndarray | None = None
 
 
 @runtime_checkable
@@ -87,16 +105,26 @@ class ShepherdingPolicy:
           + κ3 ς (p̂ − p) + κ4 (v̂ − v) + â              (f_herd, eq. 14)
           + Σ_k ã(r_k) · rel_vel_k                     (f_align, eq. 15: −ã (v_i − v_j))
 
+    The float32 observation and the sum over sectors (not over neighbour indices) round differently
+    from :class:`~herdsim.controllers.shepherding.ShepherdingController` (relative differences ~1e-6 per
+    step, which a long closed-loop run amplifies). ``from_state=True`` evaluates the controller's own
+    formula instead, in float64 on the env's negotiated centre, line-of-sight graph and roles
+    (``view.centre``, ``view.los``, ``view.herding``): bit for bit the controller on the same state (the
+    paper's study, :func:`herdsim.envs.pointmass.simulate`; exact sensing only).
+
     Args:
         params: law parameters (use the env's r_s and m: ``ShepherdingParams(r_s=config.sensing_range)``).
         layout: the observation layout (default: m = ``params.n_sectors``).
+        from_state: read the view instead of the observation; the actions are then float64.
     """
 
     name = "shepherding"
 
     def __init__(
-        self, params: ShepherdingParams | None = None, layout: ObservationLayout | None = None
+        self, params: ShepherdingParams | None = None, layout: ObservationLayout | None = None, *,
+        from_state: bool = False,
     ) -> None:
+        self.from_state = bool(from_state)
         self.params = params or ShepherdingParams()
         self.layout = layout or ObservationLayout(self.params.n_sectors)
         if self.layout.n_sectors != self.params.n_sectors:
@@ -120,7 +148,9 @@ class ShepherdingPolicy:
         return self._roles
 
     def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
-        """``(n, obs_dim)`` → ``(n, 2)`` float32 accelerations, m/s²."""
+        """``(n, obs_dim)`` → ``(n, 2)`` float32 accelerations, m/s² (``from_state``: float64 from the view)."""
+        if self.from_state:
+            return self._from_state(_require_view(view, "ShepherdingPolicy(from_state=True)"))
         get, p = self.layout.get, self.params
         obs = np.asarray(obs, dtype=np.float64)
         rel_pos, rel_vel = get(obs, "sector_rel_pos"), get(obs, "sector_rel_vel")  # (n, m, 2)
@@ -137,6 +167,17 @@ class ShepherdingPolicy:
                   + get(obs, "centre_acceleration"))
         return saturate(f_inter + f_herd + f_align, p.max_acceleration).astype(np.float32)
 
+    def _from_state(self, view: SwarmView) -> np.ndarray:
+        if view.centre is None or view.los is None or view.herding is None:
+            raise ValueError("ShepherdingPolicy(from_state=True) needs the view's centre, los and herding "
+                             "(core.view() with exact sensing)")
+        herding = view.herding
+        if self.params.role_hold > 0.0:
+            herding = self._held_roles(herding, view)
+        u = shepherding_acceleration(view.positions, view.velocities, view.los, herding, view.centre, self.params)
+        u[~view.alive] = 0.0
+        return u
+
 
 class ControllerPolicy:
     """A shared-call-shape swarm law (Olfati-Saber, the [11] reconstruction) run on the env's full state.
@@ -147,11 +188,13 @@ class ControllerPolicy:
 
     Args:
         controller: the law; its ``name`` becomes the policy's.
+        dtype: dtype of the actions (float64 keeps the law's own output, bit for bit).
     """
 
-    def __init__(self, controller: SwarmController) -> None:
+    def __init__(self, controller: SwarmController, dtype: type = np.float32) -> None:
         self.controller = controller
         self.name = controller.name
+        self.dtype = dtype
 
     def reset(self, view: SwarmView | None = None) -> None:
         view = _require_view(view, f"ControllerPolicy({self.name})")
@@ -161,14 +204,14 @@ class ControllerPolicy:
         self.controller.reset(state, informed=view.informed[live] if reference else None, reference=reference)
 
     def __call__(self, obs: np.ndarray, view: SwarmView | None = None) -> np.ndarray:
-        """The law's ``(n, 2)`` float32 accelerations at the view's state (zeros for dead drones)."""
+        """The law's ``(n, 2)`` accelerations (``dtype``) at the view's state (zeros for dead drones)."""
         view = _require_view(view, f"ControllerPolicy({self.name})")
         live = view.alive
         u = np.zeros(view.positions.shape)
         if live.sum() >= 2:
             state = SwarmState(view.positions[live], view.velocities[live], view.time)
             u[live] = self.controller(state, view.dt)
-        return u.astype(np.float32)
+        return u.astype(self.dtype, copy=False)
 
 
 class RandomPolicy:

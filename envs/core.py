@@ -33,6 +33,7 @@ episode and are available with ``n_worlds = 1``; with more worlds the core refus
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Sequence
@@ -44,7 +45,7 @@ import numpy as np
 from herdsim.controllers.base import SwarmState
 from herdsim.controllers.comms import LossyNegotiator
 from herdsim.controllers.graph import NeighbourGraph, line_of_sight, world_metric_graph
-from herdsim.controllers.negotiation import Negotiator
+from herdsim.controllers.negotiation import Negotiator, VirtualCentre
 from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
 from herdsim.controllers.policies import SwarmView
 from herdsim.controllers.sensing import SensingModel
@@ -288,6 +289,8 @@ class SwarmCore:
         for k, rng in enumerate(rngs):  # the order of draws per generator is that of a one-world reset
             episode = self.task.episode(rng, n=n, scenario=c.scenario, r_s=c.sensing_range, altitude=c.altitude,
                                         ground=self.ground, layout=layout)
+            if c.informed is not None and episode.reference is not None:  # the config's mask (drawn ones unused)
+                episode = dataclasses.replace(episode, informed=c.start_informed)
             episodes.append(episode)
             starts[k] = episode.positions
         self.backend.reset_worlds(rows, starts.reshape(-1, 3) * c.scale, list(rngs))
@@ -316,6 +319,9 @@ class SwarmCore:
         self.init_seconds[worlds] = 0.0
         if self.negotiator.params.init_time > 0:
             self._initialise(graph, worlds)
+        self.start_centre = self.negotiator.centre
+        """The estimates at the episode start (after any negotiation-first phase), before the observation's
+        look-ahead negotiation step (:meth:`_observe`)."""
         obs = self._observe(graph, self._altitude_error())
         if held is not None:
             self._restore(held, rows)
@@ -370,7 +376,9 @@ class SwarmCore:
             raise RuntimeError(f"the episode of world(s) {ended[:10]} ended ({self._ended[ended[0]]}); "
                                "reset them first (reset() or reset_worlds())")
         c, b, n = self.config, self.n_worlds, self.n
-        action = np.clip(self._checked_actions(actions), self.action_low, self.action_high)
+        action = self._checked_actions(actions)
+        if c.clip_actions:
+            np.clip(action, self.action_low, self.action_high, out=action)
         action[~self._alive] = 0.0
         if c.action_type == "acceleration":
             gate = self.task.horizontal_gate(self.positions[..., 2], c.altitude, self.ground, t=self.time).reshape(-1)
@@ -383,7 +391,10 @@ class SwarmCore:
         unstable = self.backend.apply(action, c.action_type, z_ref * c.scale)
         if unstable is not None:
             return self._truncate(unstable)
-        self.time = self.steps * self.dt + self.dt  # as a one-world step computes it, bit for bit
+        if c.clock == "sum":  # t += dt: the study's runner's clock (SwarmEnvConfig.clock)
+            self.time = self.time + self.dt
+        else:
+            self.time = self.steps * self.dt + self.dt  # as a one-world step computes it, bit for bit
         self.steps += 1
         self._read_state()
         xy = self._positions[:, :2]
@@ -583,10 +594,24 @@ class SwarmCore:
         if measured and self._measured is not None:
             positions, velocities = self._measured
         episode = self.episodes.worlds[world]
+        rows = slice(world * self.n, (world + 1) * self.n)
+        c = self.negotiator.centre
         return SwarmView(
             positions=positions.copy(), velocities=velocities.copy(), alive=self.alive[world].copy(),
             time=float(self.time[world]), dt=self.dt, informed=episode.informed, reference=episode.reference,
+            centre=VirtualCentre(c.p_hat[rows].copy(), c.v_hat[rows].copy(), c.a_hat[rows].copy()),
+            los=None if self.sensing is not None else self._world_los(world), herding=self.herding[world].copy(),
         )
+
+    def _world_los(self, world: int) -> NeighbourGraph | None:
+        """The current line-of-sight graph of ``world`` alone, nodes numbered 0 … n−1 (edge order kept)."""
+        los = self._los
+        if los is None or self.n_worlds == 1:
+            return los
+        lo, hi = np.searchsorted(los.i, [world * self.n, (world + 1) * self.n])  # edges sorted by receiver
+        base = world * self.n
+        return NeighbourGraph(self.n, los.i[lo:hi] - base, los.j[lo:hi] - base, los.offset[lo:hi],
+                              los.distance[lo:hi], los.azimuth[lo:hi])
 
     def render(self, world: int = 0) -> np.ndarray:
         """``(height, width, 3)`` uint8 frame of ``world`` (MuJoCo: the renderer of ``herdsim fly``)."""

@@ -1,13 +1,13 @@
 """Fault injection: who fails when, plus the network and sensing models, as one validated description.
 
 :class:`FailureSchedule` is pure data (events ``(time, robots)``), so any backend can replay it: the
-point-mass backend removes a failed robot (:func:`herdsim.envs.pointmass.simulate` with ``faults=``),
-a MuJoCo backend may cut its motors instead. :class:`RandomFailures` is the same drawn per episode (a
-fraction of the robots, chosen from the episode's generator); both resolve to a schedule through
-``schedule(n, rng)``, which is how the RL environments take them (``SwarmEnvConfig.failures``).
+point-mass backend freezes a failed robot, a MuJoCo backend cuts its motors. :class:`RandomFailures` is
+the same drawn per episode (a fraction of the robots, chosen from the episode's generator); both resolve to
+a schedule through ``schedule(n, rng)``, which is how the core takes them (``SwarmEnvConfig.failures``).
 :class:`FaultConfig` bundles a schedule (or a random fraction resolved per episode) with
 :class:`~herdsim.controllers.comms.CommsParams` and :class:`~herdsim.controllers.sensing.SensingParams`
-and a seed, and prints itself for result tables::
+and a seed, prints itself for result tables, and maps onto the core's robustness fields
+(:meth:`FaultConfig.env_fields`; nothing is patched into a controller)::
 
     faults = FaultConfig(failure_fraction=0.1, failure_time=20.0, comms=CommsParams(loss=0.2), seed=3)
     traj = simulate(make_scenario("case3", seed=0), make_controller("shepherding"), faults=faults)
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from herdsim.controllers.base import check_range
-from herdsim.controllers.comms import CommsParams, LossyNegotiator
-from herdsim.controllers.sensing import SensingModel, SensingParams
+from herdsim.controllers.comms import CommsParams
+from herdsim.controllers.sensing import SensingParams
 
 
 @dataclass(frozen=True)
@@ -198,23 +198,17 @@ class FaultConfig:
         """The failure schedule for a swarm of ``n`` robots (draws the random fraction from ``rng``)."""
         return self.failure_spec.schedule(n, rng)
 
-    def equip(self, controller: object, rng: np.random.Generator) -> None:
-        """Install the network and sensing models in ``controller`` (in place), through its hooks.
-
-        ``comms`` replaces ``controller.negotiator`` by a :class:`LossyNegotiator` with the same gains;
-        ``sensing`` sets ``controller.sensing``. A controller without the hook (no negotiation
-        protocol, or no sensing hook) raises ``ValueError``, so no run silently ignores a fault. Ideal
-        settings (loss 0, no delay, exact sensing, ...) install nothing: the results would be the same.
-        """
-        name = getattr(controller, "name", type(controller).__name__)
-        if self.comms is not None and not self.comms.ideal:
-            if not hasattr(controller, "negotiator"):
-                raise ValueError(f"FaultConfig.comms: controller {name!r} has no negotiation protocol")
-            controller.negotiator = LossyNegotiator(controller.negotiator.params, self.comms, rng)
-        if self.sensing is not None and not self.sensing.ideal:
-            if not hasattr(controller, "sensing"):
-                raise ValueError(f"FaultConfig.sensing: controller {name!r} has no sensing hook")
-            controller.sensing = SensingModel(self.sensing, rng)
+    def env_fields(self) -> dict[str, object]:
+        """These faults as the core's robustness fields, ``SwarmEnvConfig(**faults.env_fields(), ...)``:
+        ``failures`` (the schedule or :class:`RandomFailures`; None when nobody fails), ``comms`` and
+        ``sensing`` (None where ideal: loss 0, no delay, exact sensing give the paper's results exactly).
+        The episode's generator is :meth:`rng`, given to the core's reset."""
+        failing = self.failures is not None or self.failure_fraction > 0.0
+        return {
+            "failures": self.failure_spec if failing else None,
+            "comms": None if self.comms is None or self.comms.ideal else self.comms,
+            "sensing": None if self.sensing is None or self.sensing.ideal else self.sensing,
+        }
 
     def describe(self) -> dict[str, object]:
         """Flat dict for result tables (ideal parts read as 0 / None / 'none')."""

@@ -1,24 +1,33 @@
 """Point-mass backend: the paper's double-integrator robots (SPEC §1, eq. 1), vectorised.
 
-``PointMassSwarm`` integrates ṗ = v, v̇ = u with semi-implicit Euler at the control period ``dt``;
-:func:`simulate` runs any :class:`~herdsim.controllers.base.SwarmController` on a
-:class:`~herdsim.envs.scenarios.Scenario` and records a :class:`Trajectory` at a chosen stride.
+``PointMassSwarm`` integrates ṗ = v, v̇ = u with semi-implicit Euler at the control period ``dt`` (the
+integrator of the core's point-mass backend). :func:`simulate` runs a swarm law on a
+:class:`~herdsim.envs.scenarios.Scenario` through the one swarm core (:class:`~herdsim.envs.core.SingleWorldCore`)
+and records a :class:`Trajectory` at a chosen stride; :func:`study_config` is the core's configuration of
+such a run (the paper's numerical study: the scenario's start, no terminations, unclipped laws).
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 from herdsim.controllers.base import SwarmController, SwarmState, as_state, check_range
+from herdsim.controllers.negotiation import NegotiationParams, Negotiator
+from herdsim.controllers.policies import ControllerPolicy, Policy, ShepherdingPolicy
+from herdsim.controllers.registry import make_controller
+from herdsim.controllers.shepherding import ShepherdingController
 from herdsim.envs import metrics
 from herdsim.envs.io import write_npz
-from herdsim.envs.scenarios import Scenario
+from herdsim.envs.scenarios import Scenario, StraightThenCircle
+
+if TYPE_CHECKING:
+    from herdsim.envs.swarm_env import SwarmEnvConfig
 
 if TYPE_CHECKING:
     from herdsim.envs.faults import FaultConfig
@@ -128,9 +137,86 @@ def centre_target(scenario: Scenario, t: float) -> tuple[np.ndarray, np.ndarray]
     return centroid, np.zeros_like(centroid)
 
 
+def study_policy(controller: SwarmController | str, faults: FaultConfig | None = None) -> Policy:
+    """The scripted policy that runs ``controller`` (a law or a registry name) in the core, bit for bit.
+
+    The shepherding scheme reads the core's own negotiation, line-of-sight graph and roles
+    (``ShepherdingPolicy(from_state=True)``; with noisy sensing, the sensed observation); any other law
+    runs on the full state (``ControllerPolicy``, float64). ``ValueError`` for faults a law cannot take
+    (a radio or sensing for a law without negotiation or sensing) and for models installed in the
+    controller by hand (give them as ``faults``).
+    """
+    if isinstance(controller, str):
+        controller = make_controller(controller)
+    fields = {} if faults is None else faults.env_fields()
+    name = getattr(controller, "name", type(controller).__name__)
+    if isinstance(controller, ShepherdingController):
+        if type(controller.negotiator) is not Negotiator or controller.sensing is not None:
+            raise ValueError("simulate: the radio and sensing models are the core's: give them as "
+                             "faults=FaultConfig(comms=..., sensing=...), not installed in the controller")
+        if controller.params.heading != 0.0:
+            raise ValueError(f"simulate: ShepherdingParams.heading = {controller.params.heading!r}; the core's "
+                             "sectors start at +x (heading 0)")
+        return ShepherdingPolicy(controller.params, from_state=fields.get("sensing") is None)
+    for key in ("comms", "sensing"):
+        if fields.get(key) is not None:
+            what = "negotiation protocol" if key == "comms" else "sensing model"
+            raise ValueError(f"FaultConfig.{key}: controller {name!r} has no {what}")
+    return ControllerPolicy(controller, dtype=np.float64)
+
+
+def study_config(
+    scenario: Scenario, policy: Policy, *, duration: float, dt: float, negotiation: NegotiationParams | None = None,
+    initialise: bool = False, faults: FaultConfig | None = None,
+) -> SwarmEnvConfig:
+    """The core's configuration of a run of ``policy`` on ``scenario`` as the paper's numerical study makes it.
+
+    The scenario's start (``positions``, and for a tracking scenario its ``informed`` mask and its
+    straight-then-circle reference as the 'track' task's ``task_params``), ``termination.enabled=False``
+    (collisions and spread are metrics there, not episode ends), ``clip_actions=False`` (the laws are
+    unsaturated), ``clock='sum'`` (the study's t += dt), the law's r_s and sectors and the ``negotiation``
+    gains (shepherding; default Table 1 with 10 sub-steps), and ``faults.env_fields()``.
+
+    Raises:
+        ValueError: a start the core cannot take (3-D, moving, another kind of reference), or
+            ``initialise=True`` with ``NegotiationParams.init_time = 0`` or for a law without negotiation.
+    """
+    from herdsim.envs.swarm_env import SwarmEnvConfig
+    from herdsim.envs.tasks import TerminationParams, TrackTask
+
+    if scenario.dim != 2:
+        raise ValueError(f"simulate: scenario {scenario.name!r} is {scenario.dim}-D; the core's point masses are "
+                         "planar (give (n, 2) positions)")
+    if np.any(scenario.velocities != 0.0):
+        raise ValueError(f"simulate: scenario {scenario.name!r} starts moving; the core starts every drone at rest")
+    extra: dict = {}
+    if scenario.reference is not None:
+        ref = scenario.reference
+        if not (type(ref) is StraightThenCircle and np.array_equal(ref.start, scenario.positions.mean(axis=0))):
+            raise ValueError(f"simulate: scenario {scenario.name!r} has a {type(ref).__name__} reference; the core's "
+                             "'track' task follows a StraightThenCircle from the start's centroid")
+        extra = {"task": "track", "informed": scenario.informed,
+                 "task_params": TrackTask(speed=ref.speed, straight_time=ref.straight_time, radius=ref.radius)}
+    negotiation = negotiation or NegotiationParams()
+    if isinstance(policy, ShepherdingPolicy):
+        extra.update(sensing_range=policy.params.r_s, n_sectors=policy.params.n_sectors)
+    elif initialise:
+        raise ValueError(f"simulate: initialise=True, but {policy.name!r} has no negotiation to initialise")
+    if initialise and negotiation.init_time <= 0.0:
+        raise ValueError("simulate: initialise=True needs NegotiationParams.init_time > 0 (the phase's longest "
+                         "time); init_time = 0 would run nothing")
+    if not initialise:  # the core runs the phase whenever init_time > 0: off unless asked for
+        negotiation = replace(negotiation, init_time=0.0)
+    return SwarmEnvConfig(
+        backend="pointmass", n_drones=scenario.n, positions=scenario.positions, control_rate_hz=1.0 / dt,
+        episode_seconds=duration, negotiation=negotiation, termination=TerminationParams(enabled=False),
+        clip_actions=False, clock="sum", **({} if faults is None else faults.env_fields()), **extra,
+    )
+
+
 def simulate(
     scenario: Scenario,
-    controller: SwarmController,
+    controller: SwarmController | str,
     *,
     duration: float | None = None,
     dt: float = 0.01,
@@ -139,100 +225,90 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     faults: FaultConfig | None = None,
 ) -> Trajectory:
-    """Run ``controller`` on ``scenario`` with the point-mass backend.
+    """Run ``controller`` on ``scenario`` with the point-mass backend, through the one swarm core.
+
+    A thin convenience over :class:`~herdsim.envs.core.SingleWorldCore`: :func:`study_config` configures
+    the core, :func:`study_policy` gives the scripted policy, the core steps (its failures, radio, sensing,
+    negotiation and clock), and this function records the :class:`Trajectory`. The shepherding scheme and
+    the baselines give the numbers of the controllers stepped on point masses, bit for bit.
 
     Args:
-        scenario: initial state, informed mask and reference.
-        controller: any law with the shared call shape.
+        scenario: initial state (planar, at rest), informed mask and reference (none, or the tracking
+            scenario's straight-then-circle from the centroid).
+        controller: ``ShepherdingController`` (its params and negotiation gains are used), any stateless law
+            with the shared call shape (Olfati-Saber, the [11] reconstruction), or a registry name.
         duration: simulated seconds (default: ``scenario.duration``).
-        dt: control and integration step, s.
+        dt: control and integration step, s, in [0.001, 1] (the core's ``control_rate_hz = 1 / dt``).
         record_every: record every this many steps (and the last one).
-        initialise: run the controller's negotiation-only initialisation phase first, if it has one.
+        initialise: run the negotiation-first phase before control (the core's option
+            ``NegotiationParams.init_time``, which must be > 0: the phase runs until the estimates agree
+            within ``init_tolerance`` or ``init_time`` has passed; ``info["init_seconds"]`` says how long).
+            ``ValueError`` with ``init_time = 0`` or for a law without negotiation.
         progress: called as ``progress(step, total_steps)`` after each step.
-        faults: failures, network and sensing faults (:mod:`herdsim.envs.faults`). Its comms and sensing
-            models are installed in ``controller`` in place (:meth:`FaultConfig.equip`). A failed robot
-            is removed: the controller sees only the alive robots and is told through its optional
-            ``retain(keep)`` method (controllers without one must hold no per-robot state).
+        faults: failures, network and sensing faults (:mod:`herdsim.envs.faults`), as the core's robustness
+            fields (:meth:`FaultConfig.env_fields`), drawn from ``faults.rng()``. A failed robot is frozen
+            and leaves the graphs and the negotiation at the end of the first control step that ends at or
+            after its failure time.
 
     Returns:
         The recorded :class:`Trajectory`.
     """
+    from herdsim.envs.core import SingleWorldCore
+
     check_range("simulate", "record_every", record_every, 1)
     duration = scenario.duration if duration is None else duration
     check_range("simulate", "duration", duration, 0.0, low_open=True)
-    swarm = PointMassSwarm(scenario.positions, scenario.velocities, dt)
-    fail_time = None
-    if faults is not None:
-        rng = faults.rng()
-        fail_time = faults.schedule(swarm.n, rng).failure_times(swarm.n)
-        if np.count_nonzero(np.isfinite(fail_time)) > swarm.n - 2:
-            raise ValueError(f"simulate: the failure schedule leaves fewer than 2 of {swarm.n} robots alive")
-        faults.equip(controller, rng)
-    controller.reset(swarm.state(), informed=scenario.informed, reference=scenario.reference)
-    if initialise and hasattr(controller, "initialise"):
-        controller.initialise(swarm.state(), dt)
-    total = round(duration / dt)
+    if isinstance(controller, str):
+        controller = make_controller(controller)
+    policy = study_policy(controller, faults)
+    gains = controller.negotiator.params if isinstance(controller, ShepherdingController) else None
+    config = study_config(scenario, policy, duration=duration, dt=dt, initialise=initialise, faults=faults,
+                          negotiation=gains)
+    core = SingleWorldCore(config)
+    obs, _ = core.reset(np.random.default_rng(0) if faults is None else faults.rng())
+    view = core.view()
+    policy.reset(view)
+    negotiates = isinstance(policy, ShepherdingPolicy)  # the baselines have no estimates or roles to record
     rows: list[tuple] = []
 
-    def record() -> None:
-        centre = getattr(controller, "centre", None)
-        herding = getattr(controller, "herding", None)
-        p_ref, v_ref = centre_target(scenario, swarm.time)
-        alive = swarm.alive
+    def record(centre, herding: np.ndarray) -> None:
+        alive = core.alive.copy()
+        xy, v = core.batch.positions[0, :, :2].copy(), core.batch.velocities[0, :, :2].copy()
+        p_ref, v_ref = centre_target(scenario, core.time)
+        p_hat = v_hat = None
+        if negotiates:
+            p_hat, v_hat = centre.p_hat.copy(), centre.v_hat.copy()
+            p_hat[~alive], v_hat[~alive] = np.nan, np.nan
+            herding = herding & alive
         snap = metrics.snapshot(
-            swarm.positions[alive], swarm.velocities[alive], scenario.r_s, herding=herding,
-            p_hat=None if centre is None else centre.p_hat, v_hat=None if centre is None else centre.v_hat,
+            xy[alive], v[alive], scenario.r_s, herding=herding[alive] if negotiates else None,
+            p_hat=None if p_hat is None else p_hat[alive], v_hat=None if v_hat is None else v_hat[alive],
             p_ref=p_ref, v_ref=v_ref,
         )
         if faults is not None:
             snap["alive"] = float(alive.sum())
-        rows.append((
-            swarm.time, swarm.positions.copy(), swarm.velocities.copy(),
-            None if centre is None else _scatter(centre.p_hat, alive, np.nan),
-            None if centre is None else _scatter(centre.v_hat, alive, np.nan),
-            None if herding is None else _scatter(herding, alive, False), snap,
-            None if faults is None else alive.copy(),
-        ))
+        rows.append((core.time, xy, v, p_hat, v_hat, herding.copy() if negotiates else None, snap,
+                     None if faults is None else alive))
 
-    def apply_failures() -> None:  # robots due by now: out of every step starting at or after t_f
-        failing = swarm.alive & (fail_time <= swarm.time + 1e-9)
-        if failing.any():
-            if hasattr(controller, "retain"):
-                controller.retain(~failing[swarm.alive])
-            swarm.fail(failing)
-
-    if fail_time is not None:
-        apply_failures()
-    record()
-    for k in range(1, total + 1):
-        swarm.step(_scatter(controller(_alive_state(swarm), dt), swarm.alive, 0.0))
-        if fail_time is not None:
-            apply_failures()
-        if k % record_every == 0 or k == total:
-            record()
+    record(core.batch.start_centre, core.herding.copy())
+    total, k = core.max_steps, 0
+    while True:  # the estimates and roles the step acts on are those recorded with its end state
+        centre, herding = core.negotiator.centre, core.herding.copy()
+        result = core.step(policy(obs, view))
+        k += 1
+        if k % record_every == 0 or result.ended:
+            record(centre, herding)
         if progress is not None:
             progress(k, total)
-    info = {"scenario": scenario.name, "controller": controller.name, "dt": dt}
+        if result.ended:
+            break
+        obs, view = result.obs, core.view()
+    info = {"scenario": scenario.name, "controller": getattr(controller, "name", str(controller)), "dt": dt}
+    if initialise:
+        info["init_seconds"] = float(core.batch.init_seconds[0])
     if faults is not None:
         info["faults"] = faults.describe()
     return _stack(rows, info=info)
-
-
-def _alive_state(swarm: PointMassSwarm) -> SwarmState:
-    """The state of the alive robots only (the whole swarm while none has failed)."""
-    state = swarm.state()
-    if swarm.alive.all():
-        return state
-    return SwarmState(state.positions[swarm.alive], state.velocities[swarm.alive], state.time)
-
-
-def _scatter(values: np.ndarray, alive: np.ndarray, fill: float) -> np.ndarray:
-    """Rows of the alive robots, ``(n_alive, ...)``, spread to ``(n, ...)`` with ``fill`` for the failed."""
-    if alive.all():
-        return values.copy()
-    out = np.full((alive.size, *values.shape[1:]), fill, dtype=values.dtype)
-    out[alive] = values
-    return out
 
 
 def _stack(rows: list[tuple], info: dict) -> Trajectory:

@@ -35,11 +35,13 @@ from herdsim.envs.tasks import (
     TASKS,
     RewardParams,
     TerminationParams,
+    TrackTask,
 )
 
 BACKENDS = ("pointmass", "mujoco")
 RENDER_MODES = (None, "rgb_array")
 INVALID_ACTIONS = ("raise", "clip")
+CLOCKS = ("steps", "sum")
 TIME_LIMIT = "time_limit"
 """``truncation_reason`` of an episode that reached ``episode_seconds``."""
 LIMITS = {
@@ -109,11 +111,16 @@ class SwarmEnvConfig:
     """World metres per swarm unit (SPEC §9.4), in [0.001, 1000]."""
     negotiation: NegotiationParams | None = None
     """Gains and sub-steps of the onboard negotiation protocol (None: Table 1 gains with the fewest
-    sub-steps that are stable for any graph of n drones, ``negotiation.stable_substeps``)."""
+    sub-steps that are stable for any graph of n drones, ``negotiation.stable_substeps``). Its
+    ``init_time > 0`` is the negotiation-first phase, the one option of every runner: at each reset the
+    drones negotiate, held still, until their estimates agree within ``init_tolerance`` or ``init_time`` s
+    have passed (``SwarmCore.init_seconds`` reports how long; ``pointmass.simulate(initialise=True)``
+    refuses to ask for it with a zero time)."""
     rewards: RewardParams = field(default_factory=RewardParams)
     """Reward weights and scales."""
     termination: TerminationParams = field(default_factory=TerminationParams)
-    """Collision distance and arena bounds."""
+    """Collision distance and arena bounds (``TerminationParams(enabled=False)``: no terminations but failures,
+    as in the paper's numerical study)."""
     metrics_every: int = 0
     """Add ``metrics.snapshot`` to the infos every this many steps (0: only at the episode's end), an integer
     in [0, ``MAX_EPISODE_STEPS``]."""
@@ -148,6 +155,20 @@ class SwarmEnvConfig:
     task_params: Any = None
     """The task with non-default fields, an instance of ``TASKS[task]`` (e.g. ``MissionTask(aggregate_seconds=35)``;
     None: the task's defaults)."""
+    informed: Any = None
+    """Which drones know the reference, an ``(n_drones,)`` bool mask with at least one True, for the tasks
+    with a reference ('track', 'mission'); None: the task draws its ``informed_fraction`` at random per
+    episode. Given, every episode uses it (e.g. a scenario's own mask; ``herdsim repro``). Stored as a tuple."""
+    clock: str = "steps"
+    """How each world's episode time advances: 'steps' (from the step count, so it lands on the control
+    grid: a failure at 5 s shows at t = 5.0) or 'sum' (t += dt every step, the clock of the paper's
+    numerical study as ``herdsim repro`` runs it: its sums drift by ~1e-13 s over 10⁴ steps, and the
+    tracking run, whose reference is sampled at these times, is sensitive to that last bit)."""
+    clip_actions: bool = True
+    """True: finite actions are clipped to the action box (±``max_acceleration``). False (point-mass backend
+    only): they act unclipped, as the paper's unsaturated laws do in its numerical study (``herdsim repro``:
+    Olfati-Saber's and the shepherding law's start-up accelerations exceed any a_max); the action box then
+    only scales the effort reward."""
 
     def __post_init__(self) -> None:
         owner = "SwarmEnvConfig"
@@ -202,6 +223,13 @@ class SwarmEnvConfig:
         check_choice(owner, "invalid_actions", self.invalid_actions, INVALID_ACTIONS)
         self._check_task_params(owner)
         self._check_positions(owner)
+        self._check_informed(owner)
+        check_choice(owner, "clock", self.clock, CLOCKS)
+        if not isinstance(self.clip_actions, (bool, np.bool_)):
+            raise ValueError(f"{owner}.clip_actions = {self.clip_actions!r} is invalid: it must be True or False")
+        if not self.clip_actions and self.backend != "pointmass":
+            raise ValueError(f"{owner}.clip_actions = False needs backend='pointmass' (a quadrotor's commands are "
+                             "bounded by its actuators)")
         if self.positions is None:  # the scenario's layout is drawn: it must fit
             self._check_layout(owner)
         self._check_counts(owner)
@@ -224,6 +252,25 @@ class SwarmEnvConfig:
         check_spacing(positions, self.termination.collision_distance, f"{owner}.positions",
                       "termination.collision_distance")
         object.__setattr__(self, "positions", tuple(tuple(row) for row in positions.tolist()))
+
+    def _check_informed(self, owner: str) -> None:
+        if self.informed is None:
+            return
+        if not issubclass(TASKS[self.task], TrackTask):
+            raise ValueError(f"{owner}.informed is set but task = {self.task!r} has no reference: give it for "
+                             "'track' or 'mission', or leave it None")
+        mask = np.asarray(self.informed)
+        if mask.dtype != bool or mask.shape != (self.n_drones,):
+            raise ValueError(f"{owner}.informed is invalid: it must be an (n_drones,) = ({self.n_drones},) bool "
+                             f"mask, got dtype {mask.dtype} shape {mask.shape}")
+        if not mask.any():
+            raise ValueError(f"{owner}.informed is invalid: at least one drone must know the reference")
+        object.__setattr__(self, "informed", tuple(bool(x) for x in mask))
+
+    @property
+    def start_informed(self) -> np.ndarray | None:
+        """``informed`` as an ``(n_drones,)`` bool array (a new one), or None."""
+        return None if self.informed is None else np.array(self.informed, dtype=bool)
 
     @property
     def start_positions(self) -> np.ndarray | None:

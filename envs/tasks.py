@@ -93,8 +93,14 @@ class TerminationParams:
     """A drone farther than this from the origin (horizontally, swarm units) terminates."""
     ceiling: float = 100.0
     """A drone above this altitude (swarm units) terminates (out of the arena)."""
+    enabled: bool = True
+    """False: no drone terminates by a crash, a collision or leaving the arena, and episodes end only by
+    time (the paper's numerical study, ``herdsim repro``, where collisions and spread are metrics, not
+    episode ends); scheduled failures (``SwarmEnvConfig.failures``) still apply."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.enabled, (bool, np.bool_)):
+            raise ValueError(f"TerminationParams.enabled = {self.enabled!r} is invalid: it must be True or False")
         check_range("TerminationParams", "collision_distance", self.collision_distance, 0.0)
         check_range("TerminationParams", "arena_radius", self.arena_radius, 0.0, low_open=True)
         check_range("TerminationParams", "ceiling", self.ceiling, 0.0, low_open=True)
@@ -304,8 +310,13 @@ def terminations(
 
     Returns:
         :data:`TERMINATION_CAUSES` → ``(n,)`` bool (only live drones can be True). A failing drone has the
-        cause ``"failure"`` only (a drone it collides with still terminates by ``"collision"``).
+        cause ``"failure"`` only (a drone it collides with still terminates by ``"collision"``). With
+        ``params.enabled`` False only failures terminate.
     """
+    if not params.enabled:
+        none = np.zeros(graph.n, dtype=bool)
+        failure = none.copy() if failed is None else failed & alive
+        return {"crash": none, "collision": none.copy(), "out_of_arena": none.copy(), "failure": failure}
     close = graph.distance < params.collision_distance  # planar distance: a lower bound of the 3-D one
     i, j = graph.i[close], graph.j[close]
     dz = altitude[i] - altitude[j]

@@ -120,11 +120,9 @@ def fig4(traj: Trajectory) -> plt.Figure:
     return fig
 
 
-def draw_repro(out: Path, rows: list[dict]) -> list[str]:
-    """All reproduction figures for the runs in ``rows``; returns the written paths."""
-    from herdsim.scripts.repro import load_runs
-
-    runs = load_runs(out, rows)
+def draw_repro(out: Path, rows: list[dict], runs: dict[tuple[str, str], Trajectory]) -> list[str]:
+    """All reproduction figures for the runs in ``rows`` (their trajectories ``runs``, keyed by (case,
+    method)), written to ``out``; returns the written paths."""
     labels = {r["method"]: r["label"] for r in rows}
     fig3_rows = [r for r in rows if r["case"] != "track"]
     cases = list(dict.fromkeys(r["case"] for r in fig3_rows))

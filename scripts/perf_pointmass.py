@@ -6,6 +6,9 @@ step, so the timed layout is the one named). Two layouts per size, since the cos
 follows the number of metric neighbours: ``start`` is a scenario-like attachment cloud (spacing 6 m, as
 cases 1 and 3 start) and ``settled`` a jittered hexagonal lattice at 1.8 m, the compact state the scheme
 converges to (SPEC §2.3: tens of neighbours within r_s).
+
+This times the scheme's own arithmetic on a held layout, not an episode runner: episodes, the env and the
+study (``herdsim repro``) run through the one swarm core, timed by ``herdsim perf env``.
 """
 
 from __future__ import annotations

@@ -7,7 +7,10 @@ written as soon as it finishes (``runs/<case>__<method>.npz``) together with the
 reproduction resumes. Each run stores the options that made it (case, method, seed, duration, dt); a
 resume reuses only runs made with the same options and refuses, before running anything, a folder whose
 runs were made with others (or cannot be read), saying which file and how to go on. Figures are drawn
-from the saved runs at the end.
+from the saved runs at the end. ``--layout FILE`` runs the methods from your start positions instead of the
+four cases (``herdsim.envs.layouts.load_positions``; the same path as ``SwarmEnvConfig.positions``).
+
+Every run goes through the one swarm core (:func:`herdsim.envs.pointmass.simulate`).
 """
 
 from __future__ import annotations
@@ -28,14 +31,18 @@ from tqdm import tqdm
 from herdsim.controllers.registry import CONTROLLERS, make_controller
 from herdsim.envs import metrics
 from herdsim.envs.io import UserInputError, ensure_writable_dir, write_json, write_text
+from herdsim.envs.layouts import load_positions
 from herdsim.envs.pointmass import Trajectory, simulate
-from herdsim.envs.scenarios import make_scenario
+from herdsim.envs.scenarios import Scenario, from_positions, make_scenario
 
 log = logging.getLogger(__name__)
 
 CASES = ("case1", "case2", "case3", "case4")
 METHODS = ("shepherding", "olfati", "earlier_law")
 TRACK_RUNS = (("track", "shepherding"),)
+
+LAYOUT_CASE = "layout"
+"""Name of the case started from ``--layout FILE``."""
 
 MAX_STEPS = 10_000_000
 """Most control steps one run may take (duration / dt)."""
@@ -58,10 +65,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-track", action="store_true", help="skip the Fig. 4 tracking run")
     parser.add_argument("--no-figures", action="store_true", help="skip drawing the figures")
     parser.add_argument("--force", action="store_true", help="rerun runs whose results already exist")
+    parser.add_argument("--layout", default=None, metavar="FILE",
+                        help="start the Fig. 3 runs from your layout instead of cases 1-4 (.npy or .csv, n x 2 or "
+                             "n x 3, metres; a connected start at r_s): one case named 'layout'")
 
 
 def planned_runs(args: argparse.Namespace) -> list[tuple[str, str]]:
-    runs = [(case, method) for case in args.cases for method in args.methods]
+    cases = [LAYOUT_CASE] if getattr(args, "layout", None) else args.cases
+    runs = [(case, method) for case in cases for method in args.methods]
     return runs if args.no_track else runs + list(TRACK_RUNS)
 
 
@@ -95,6 +106,16 @@ def check_args(args: argparse.Namespace) -> None:
         raise UserInputError(f"--dt {args.dt:g} is invalid: give a control step in s in (0, 1], e.g. 0.01")
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0.0):
         raise UserInputError(f"--seconds {args.seconds:g} is invalid: give a duration in s > 0")
+
+
+def user_layout(path: str) -> Scenario:
+    """The scenario of ``--layout FILE``: its start positions at rest, free swarming for 100 s (the Fig. 3
+    cases' horizon); ``UserInputError`` on one line for a file that cannot be used."""
+    try:
+        positions = load_positions(path)
+        return from_positions(positions[:, :2], name=LAYOUT_CASE, description=f"user layout {path}")
+    except (OSError, ValueError) as err:
+        raise UserInputError(f"--layout {path!r}: {' '.join(str(err).split())}") from None
 
 
 def run_options(case: str, method: str, duration: float, args: argparse.Namespace, scenario=None) -> dict:
@@ -144,8 +165,9 @@ def _format_options(options: object, other: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     check_args(args)
     plan = []
+    layout = user_layout(args.layout) if getattr(args, "layout", None) else None
     for case, method in planned_runs(args):
-        scenario = make_scenario(case, seed=args.seed)
+        scenario = layout if case == LAYOUT_CASE else make_scenario(case, seed=args.seed)
         duration = scenario.duration if args.seconds is None else args.seconds
         if round(duration / args.dt) > MAX_STEPS:
             raise UserInputError(f"{case}: {duration:g} s at --dt {args.dt:g} is {round(duration / args.dt)} steps, "
@@ -192,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_figures:
         from herdsim.scripts import figures
 
-        for name in figures.draw_repro(out, rows):
+        for name in figures.draw_repro(out, rows, load_runs(out, rows)):
             log.info("wrote %s", name)
     print(markdown_table(rows))
     return 0
