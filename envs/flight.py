@@ -205,10 +205,7 @@ class MissionConfig:
 
     def env_config(self, layout: np.ndarray) -> SwarmEnvConfig:
         """The core's configuration of this flight, starting at ``layout`` (``(n, 2)`` m)."""
-        faults = self.faults or FaultConfig()
-        failures = None
-        if faults.failures is not None or faults.failure_fraction > 0.0:
-            failures = faults.failure_spec
+        robustness = (self.faults or FaultConfig()).env_fields()  # failures, comms, sensing (None where ideal)
         return SwarmEnvConfig(
             backend="mujoco", n_drones=self.n_drones, task=self.flight, task_params=self.task(),
             control_rate_hz=1.0 / self.physics.control_dt, episode_seconds=self.seconds,
@@ -216,8 +213,7 @@ class MissionConfig:
             # collisions are events of the flight (counted, the drones fly on); crashes end a drone
             termination=TerminationParams(collision_distance=0.0, arena_radius=self.track_distance + ARENA_MARGIN,
                                           ceiling=max(100.0, 5.0 * self.altitude)),
-            flight=self.physics, positions=layout, failures=failures, comms=faults.comms, sensing=faults.sensing,
-            wind=self.wind, vehicles=self.vehicles,
+            flight=self.physics, positions=layout, wind=self.wind, vehicles=self.vehicles, **robustness,
         )
 
 
