@@ -83,6 +83,17 @@ def make_backend(config: SwarmEnvConfig, n_worlds: int = 1) -> Backend:
                          config.flight, wind=config.wind, vehicles=config.vehicles)
 
 
+STREAMS = ("physics", "failures", "sensing", "comms")
+"""The independent random streams of an episode, spawned from its generator after the start layout is drawn:
+the backend (vehicles, wind), the failure draw, the sensing noise, the radio's packet fates. Each model
+draws from its own, so switching one on or off leaves the others' draws as they were."""
+
+
+def episode_streams(rng: np.random.Generator) -> dict[str, np.random.Generator]:
+    """One child generator per :data:`STREAMS` entry, ``rng.spawn``-ed (the parent's own draws untouched)."""
+    return dict(zip(STREAMS, rng.spawn(len(STREAMS)), strict=True))
+
+
 def world_rows(worlds: np.ndarray, n: int) -> np.ndarray:
     """``(k · n,)`` int64 indices of every drone of ``worlds`` ((k,) int) in the world-major layout."""
     return (np.asarray(worlds, dtype=np.int64)[:, None] * n + np.arange(n)).ravel()
@@ -282,20 +293,22 @@ class SwarmCore:
         if worlds.size and (worlds.min() < 0 or worlds.max() >= self.n_worlds or np.unique(worlds).size != worlds.size):
             raise ValueError(f"worlds must be distinct indices in [0, {self.n_worlds}); got {worlds.tolist()}")
         c, n = self.config, self.n
-        episodes = []
+        episodes, streams = [], []
         layout = c.start_positions  # a user's start (SwarmEnvConfig.positions), or None: the scenario's
         rows = world_rows(worlds, n)
         starts = np.empty((worlds.size, n, 3))
-        for k, rng in enumerate(rngs):  # the order of draws per generator is that of a one-world reset
+        for k, rng in enumerate(rngs):
             episode = self.task.episode(rng, n=n, scenario=c.scenario, r_s=c.sensing_range, altitude=c.altitude,
                                         ground=self.ground, layout=layout)
             if c.informed is not None and episode.reference is not None:  # the config's mask (drawn ones unused)
                 episode = dataclasses.replace(episode, informed=c.start_informed)
             episodes.append(episode)
             starts[k] = episode.positions
-        self.backend.reset_worlds(rows, starts.reshape(-1, 3) * c.scale, list(rngs))
-        if c.failures is not None:  # a random set of failing drones is drawn from each episode's generator
-            self._fail_time[rows] = np.concatenate([c.failures.schedule(n, rng).failure_times(n) for rng in rngs])
+            streams.append(episode_streams(rng))
+        self.backend.reset_worlds(rows, starts.reshape(-1, 3) * c.scale, [s["physics"] for s in streams])
+        if c.failures is not None:  # a random set of failing drones is drawn from each episode's own stream
+            self._fail_time[rows] = np.concatenate([c.failures.schedule(n, s["failures"]).failure_times(n)
+                                                    for s in streams])
         full = self.episodes is None
         self.episodes = Episodes.stack(episodes) if full else self.episodes.replaced(worlds, episodes)
         self.time[worlds], self.steps[worlds] = 0.0, 0
@@ -303,13 +316,13 @@ class SwarmCore:
         for w in worlds:
             self._ended[w] = None
         if c.sensing is not None and not c.sensing.ideal:  # exact sensing draws nothing: the same as None
-            self.sensing = SensingModel(c.sensing, rngs[0])
+            self.sensing = SensingModel(c.sensing, streams[0]["sensing"])
         self._read_state()
         xy = self._positions[:, :2]
         informed = self.episodes.informed.reshape(-1) if self.episodes.reference is not None else None
         if full:
             if c.comms is not None:  # a lossy radio draws its packet fates from the episode's generator
-                self.negotiator = LossyNegotiator(c.negotiation_params, c.comms, rngs[0])
+                self.negotiator = LossyNegotiator(c.negotiation_params, c.comms, streams[0]["comms"])
             self.negotiator.reset(xy, informed=informed, reference=self.episodes.reference)
         else:
             self.negotiator.reset_rows(rows, xy[rows], None if informed is None else informed[rows])
@@ -632,6 +645,11 @@ class SwarmCore:
             raise RuntimeError(f"SwarmCore.{what}() called before reset()")
 
 
+def _world_view(name: str, doc: str) -> property:
+    """A read-only attribute of :class:`SingleWorldCore`: world 0's row of the batched core's ``name``."""
+    return property(lambda self: getattr(self.batch, name)[0], doc=doc)
+
+
 class SingleWorldCore:
     """One world of :class:`SwarmCore` with the world axis dropped: what the PettingZoo and single Gymnasium
     envs and one-episode runners use. It owns no loop: every call goes to the batched core with
@@ -660,22 +678,10 @@ class SingleWorldCore:
         """One control step under ``(n, act_dim)`` actions (see :meth:`SwarmCore.step`)."""
         return self.batch.step(actions).world(0)
 
-    @property
-    def alive(self) -> np.ndarray:
-        """``(n,)`` bool (a view)."""
-        return self.batch.alive[0]
-
-    @property
-    def failed(self) -> np.ndarray:
-        return self.batch.failed[0]
-
-    @property
-    def fail_time(self) -> np.ndarray:
-        return self.batch.fail_time[0]
-
-    @property
-    def herding(self) -> np.ndarray:
-        return self.batch.herding[0]
+    alive = _world_view("alive", "``(n,)`` bool, drones still in the episode (a view: writable).")
+    failed = _world_view("failed", "``(n,)`` bool, drones terminated by a failure so far.")
+    fail_time = _world_view("fail_time", "``(n,)`` failure time of each drone, s (inf: never fails).")
+    herding = _world_view("herding", "``(n,)`` bool role flags of the current observation.")
 
     @property
     def time(self) -> float:

@@ -197,9 +197,13 @@ def test_wind_gusts_are_a_mujoco_sweep():
     assert grid.gusts == (0.0, 2.0) and len(grid.cells()) == 2
     assert "--gusts 0 2" in bench_cli.command_line(grid, settings)
     short = EpisodeOptions(episode_seconds=1.0)
-    calm, gusty = (run_cell(Cell("idle", "mission", None, 4, 0, "mujoco", gust=g), short) for g in (0.0, 3.0))
-    assert gusty["gust"] == 3.0 and calm["gust"] == 0.0
-    assert 0.1 < abs(gusty["m2"] - calm["m2"]) < 2.0  # the gusts move the hovering drones (measured: 0.41 m in 1 s)
+    moved = []
+    for seed in range(4):  # the effect depends on each episode's gust draw: judge it over seeds, not one
+        calm, gusty = (run_cell(Cell("idle", "mission", None, 4, seed, "mujoco", gust=g), short) for g in (0.0, 3.0))
+        assert gusty["gust"] == 3.0 and calm["gust"] == 0.0
+        moved.append(abs(gusty["m2"] - calm["m2"]))
+    # the gusts move the drones taking off: measured 0.07-0.33 m of swarm radius in 1 s, mean 0.18 m
+    assert 0.1 < np.mean(moved) < 2.0 and min(moved) > 0.01
 
 
 def test_blind_sector_and_vehicle_spread_sweeps():
