@@ -393,6 +393,9 @@ PLAUSIBLE = {
     "positions": st.sampled_from([None, 3.0 * np.column_stack([np.arange(10) % 5, np.arange(10) // 5]),
                                   [[0.0, 0.0, 1.0], [4.0, 0.0, 1.0]], np.zeros((2, 2)), [[0.0, np.nan], [4.0, 0.0]]]),
     "task_params": st.sampled_from([None, TASKS["mission"](aggregate_seconds=1.0), TASKS["track"](speed=1.0)]),
+    "informed": st.sampled_from([None, np.arange(10) < 2, np.zeros(10, dtype=bool), [True, False]]),
+    "clip_actions": st.booleans(),
+    "clock": st.sampled_from(["steps", "sum", "wall", None]),
 }
 """Values of each field's own type, mostly valid."""
 assert set(PLAUSIBLE) == {f.name for f in fields(SwarmEnvConfig)}, "a new SwarmEnvConfig field needs a strategy"
