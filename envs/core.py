@@ -34,10 +34,11 @@ episode and are available with ``n_worlds = 1``; with more worlds the core refus
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import warnings
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -113,6 +114,8 @@ class StepResult:
         obs: ``(n_worlds, n, obs_dim)`` float32 (rows of drones that did not act are zero).
         reward: ``(n_worlds, n)`` float64, the sum of ``terms``.
         terms: ``(len(REWARD_TERMS), n_worlds, n)`` float64, the reward terms in :data:`REWARD_TERMS` order.
+            Scored from the step's arrays when first read (a scripted runner that never reads them does not
+            pay for them); the arrays are the step's own copies, so the value does not depend on when.
         acted: ``(n_worlds, n)`` bool, drones alive at the start of the step (those whose results count).
         terminated: ``(n_worlds, n)`` bool, drones that terminated in this step (any cause, failures included).
         causes: termination cause (:data:`TERMINATION_CAUSES`) → ``(n_worlds, n)`` bool.
@@ -124,21 +127,27 @@ class StepResult:
     """
 
     obs: np.ndarray
-    reward: np.ndarray
-    terms: np.ndarray
     acted: np.ndarray
     terminated: np.ndarray
     causes: dict[str, np.ndarray]
     truncated: np.ndarray
     ended: np.ndarray
     info: list[dict[str, Any]]
+    score: Callable[[], np.ndarray] = field(repr=False)
+    """Computes ``terms`` (called once, on first use)."""
 
+    @functools.cached_property
+    def terms(self) -> np.ndarray:
+        return self.score()
+
+    @functools.cached_property
+    def reward(self) -> np.ndarray:
+        return self.terms.sum(axis=0)
 
     def world(self, w: int) -> WorldStep:
         """World ``w``'s part of this step, with the world axis dropped."""
-        return WorldStep(self.obs[w], self.reward[w], self.terms[:, w], self.acted[w], self.terminated[w],
-                         {k: v[w] for k, v in self.causes.items()}, bool(self.truncated[w]), bool(self.ended[w]),
-                         self.info[w])
+        return WorldStep(self.obs[w], self.acted[w], self.terminated[w], {k: v[w] for k, v in self.causes.items()},
+                         bool(self.truncated[w]), bool(self.ended[w]), self.info[w], lambda: self.terms[:, w])
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,14 +156,21 @@ class WorldStep:
     ``reward`` ``(n,)``, ``terms`` ``(len(REWARD_TERMS), n)``, ``truncated`` and ``ended`` bools, ``info`` a dict)."""
 
     obs: np.ndarray
-    reward: np.ndarray
-    terms: np.ndarray
     acted: np.ndarray
     terminated: np.ndarray
     causes: dict[str, np.ndarray]
     truncated: bool
     ended: bool
     info: dict[str, Any]
+    score: Callable[[], np.ndarray] = field(repr=False)
+
+    @functools.cached_property
+    def terms(self) -> np.ndarray:
+        return self.score()
+
+    @functools.cached_property
+    def reward(self) -> np.ndarray:
+        return self.terms.sum(axis=0)
 
 
 class SwarmCore:
@@ -425,7 +441,7 @@ class SwarmCore:
             graph = without(graph, self._alive)  # the others negotiate on among themselves
         altitude_error = self._altitude_error()
         obs = self._observe(graph, altitude_error)
-        alive = self.alive
+        alive = self.alive.copy()  # the step's own: the scoring below may run after later steps
         shape = (b, n)
         target = self.task.target(self.time, self.episodes, self.positions[..., :2], alive)
         velocities = self.velocities[..., :2]
@@ -437,7 +453,6 @@ class SwarmCore:
             target=target, max_acceleration=c.max_acceleration,
         )
         self.context = ctx
-        terms = reward_terms(ctx, c.rewards, c.sensing_range)
         truncated = self.steps >= self.max_steps
         over = truncated | ~alive.any(axis=1)
         self._obs = obs
@@ -446,8 +461,9 @@ class SwarmCore:
             self._ended[w] = TIME_LIMIT if truncated[w] else "no_drone_left"
             if truncated[w]:
                 info[w]["truncation_reason"] = TIME_LIMIT
-        return StepResult(obs, terms.sum(axis=0), terms, acted.reshape(shape), terminated.reshape(shape),
-                          {k: v.reshape(shape) for k, v in causes.items()}, truncated, over, info)
+        return StepResult(obs, acted.reshape(shape), terminated.reshape(shape),
+                          {k: v.reshape(shape) for k, v in causes.items()}, truncated, over, info,
+                          score=lambda: reward_terms(ctx, c.rewards, c.sensing_range))
 
     def _checked_actions(self, actions: object) -> np.ndarray:
         """``(n_worlds · n, act_dim)`` float copy of ``actions``; ``ValueError`` naming the problem."""
@@ -484,15 +500,14 @@ class SwarmCore:
         """End every world's episode without a step (the backend could not advance): last observation,
         zero reward (the backend restored the state before the step)."""
         b, n = self.n_worlds, self.n
-        zeros = np.zeros((b, n))
         none = np.zeros((b, n), dtype=bool)
         info = [self._world_info(w, force=True) for w in range(b)]
         for w in range(b):
             self._ended[w] = reason
             info[w]["truncation_reason"] = reason
         everything = np.ones(b, dtype=bool)
-        return StepResult(self._obs, zeros, np.zeros((len(REWARD_TERMS), b, n)), self.alive.copy(), none,
-                          {cause: none.copy() for cause in TERMINATION_CAUSES}, everything, everything, info)
+        return StepResult(self._obs, self.alive.copy(), none, {cause: none.copy() for cause in TERMINATION_CAUSES},
+                          everything, everything, info, score=lambda: np.zeros((len(REWARD_TERMS), b, n)))
 
     # --- internals -----------------------------------------------------------------------------------
 

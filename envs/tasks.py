@@ -130,7 +130,8 @@ class WorldReferences:
 
     ``refs(t)`` with ``(n_worlds,)`` times gives each world's sample as ``(n_worlds, d)`` arrays; with
     ``(T, n_worlds * n)`` per-robot times (the negotiation's sub-steps, robots in world-major order) it
-    gives ``(T, n_worlds * n, d)`` arrays, every robot its own world's reference.
+    gives ``(T, n_worlds * n, d)`` arrays, every robot its own world's reference (one world: ``(T, 1, d)``, which
+    broadcasts over its robots).
 
     Args:
         references: one reference per world (``vectorized``: each takes a ``(T,)`` array of times).
@@ -149,6 +150,8 @@ class WorldReferences:
             samples = [ref(float(tw)) for ref, tw in zip(self.references, t, strict=True)]
             return ReferenceSample(*(np.stack([np.asarray(getattr(x, f), dtype=float) for x in samples])
                                      for f in ("position", "velocity", "acceleration")))
+        if len(self.references) == 1:  # one world: (T, 1, d), broadcast over its robots (the same values)
+            return ReferenceSample(*(x[:, None, :] for x in sample_reference(self.references[0], t[:, 0])))
         per_world = [sample_reference(ref, t[:, w * self.n]) for w, ref in enumerate(self.references)]
         return ReferenceSample(*(np.repeat(np.stack([x[f] for x in per_world], axis=1), self.n, axis=1)
                                  for f in range(3)))
