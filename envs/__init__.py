@@ -13,9 +13,9 @@ register_envs()
 
 
 def torchrl_env(n_worlds: int = 1, **config):
-    """The native TorchRL env (:class:`herdsim.envs.torchrl_env.HerdTorchRLEnv`) of ``n_worlds`` worlds; keyword
+    """The native TorchRL env (:class:`herdsim.envs.torch_env.HerdTorchRLEnv`) of ``n_worlds`` worlds; keyword
     arguments: ``device``, ``config`` and the fields of ``SwarmEnvConfig``. Imports torch on the first call only."""
-    from herdsim.envs.torchrl_env import HerdTorchRLEnv
+    from herdsim.envs.torch_env import HerdTorchRLEnv
 
     return HerdTorchRLEnv(n_worlds=n_worlds, **config)
 

@@ -18,7 +18,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
 import herdsim.envs  # noqa: E402
 from herdsim.envs.core import SwarmCore  # noqa: E402
 from herdsim.envs.swarm_env import SwarmEnvConfig  # noqa: E402
-from herdsim.envs.torchrl_env import GROUP, HerdTorchRLEnv  # noqa: E402
+from herdsim.envs.torch_env import GROUP, HerdTorchRLEnv  # noqa: E402
 from herdsim.envs.vector_env import HerdVectorEnv  # noqa: E402
 
 B, N = 4, 8
@@ -41,9 +41,9 @@ def test_importing_the_envs_does_not_import_torch():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_factory_callable_after_the_module_import():
-    """Importing ``herdsim.envs.torchrl_env`` (done above) makes Python bind the package attribute of that name
-    to the module: the module is callable as the factory, so ``herdsim.envs.torchrl_env(...)`` still works."""
+def test_factory_is_not_shadowed_by_the_module_import():
+    """The env's module (``herdsim.envs.torch_env``, imported above) has another name than the package's lazy
+    factory, so importing it leaves ``herdsim.envs.torchrl_env`` the factory."""
     from herdsim.envs import torchrl_env
 
     for factory in (herdsim.envs.torchrl_env, torchrl_env):

@@ -6,15 +6,12 @@
     td = env.rollout(500, break_when_any_done=False)           # worlds whose episode ends reset on their own
     td["next", "drones", "reward"].shape                       # (32, 500, 20, 1)
 
-Nothing here imports torch until this module is imported: ``herdsim.envs.torchrl_env`` is a lazy factory
-in the package (and this module itself is callable the same way, so ``herdsim.envs.torchrl_env(...)``
-works whether or not the module has been imported under that name).
+``herdsim.envs.torchrl_env`` is a lazy factory in the package: importing ``herdsim.envs`` does not import
+torch, the first call does (the module is ``torch_env`` so that its name never shadows the factory).
 """
 
 from __future__ import annotations
 
-import sys
-import types
 from typing import Any
 
 import numpy as np
@@ -241,16 +238,5 @@ def torchrl_env(n_worlds: int = 1, **config: Any) -> HerdTorchRLEnv:
     of ``SwarmEnvConfig``); see :class:`HerdTorchRLEnv`."""
     return HerdTorchRLEnv(n_worlds=n_worlds, **config)
 
-
-class _CallableModule(types.ModuleType):
-    """This module, callable as :func:`torchrl_env`: importing ``herdsim.envs.torchrl_env`` makes Python set
-    the package attribute of that name to the module, which replaces the package's lazy factory of the same
-    name; calling the module then still makes the env."""
-
-    def __call__(self, n_worlds: int = 1, **config: Any) -> HerdTorchRLEnv:
-        return torchrl_env(n_worlds=n_worlds, **config)
-
-
-sys.modules[__name__].__class__ = _CallableModule
 
 __all__ = ["GROUP", "HerdTorchRLEnv", "torchrl_env"]
