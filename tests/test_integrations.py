@@ -55,16 +55,17 @@ def test_stable_baselines3_ppo_with_supersuit_parameter_sharing():
 
 
 def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out():
-    """The README's TorchRL example exactly as written (MuJoCo, 10 drones, ``rollout(100)``), plus one
-    point-mass episode of the same wrapper rolled out until drones are lost (no drone leaves in the 2 s of
-    the README's rollout). TorchRL ends a parallel env's episode when any agent is done (its
-    ``done_on_any`` default), so that rollout stops at the first loss."""
+    """The README's TorchRL-through-PettingZoo example exactly as written (MuJoCo, 10 drones, ``rollout(100)``,
+    ``done_on_any=False``), plus a point-mass episode of the same wrapper rolled out past the first lost drone
+    (no drone leaves in the 2 s of the README's rollout): with ``done_on_any=False`` the swarm flies on
+    without it, its mask off, instead of the whole episode ending at the first loss."""
     pytest.importorskip("torchrl")
+    import torch
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs
 
     # --- as in the README ---
-    env = PettingZooWrapper(env=parallel_env(backend="mujoco", n_drones=10), use_mask=True,
+    env = PettingZooWrapper(env=parallel_env(backend="mujoco", n_drones=10), use_mask=True, done_on_any=False,
                             group_map={"swarm": [f"drone_{i}" for i in range(10)]}, categorical_actions=False)
     rollout = env.rollout(100)
     assert rollout["swarm", "observation"].shape == (100, 10, 41)
@@ -72,15 +73,19 @@ def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out():
     check_env_specs(env)
     env.close()
 
-    # --- until drones are lost ---
+    # --- past the first lost drone ---
     agents = [f"drone_{i}" for i in range(10)]
     env = PettingZooWrapper(env=parallel_env(backend="pointmass", n_drones=10, seed=0), use_mask=True,
-                            group_map={"swarm": agents}, categorical_actions=False)
+                            done_on_any=False, group_map={"swarm": agents}, categorical_actions=False)
     env.set_seed(0)
+    torch.manual_seed(0)  # the random actions come from torch's generator
     rollout = env.rollout(1500)  # the whole 30 s episode at most
-    steps = rollout.batch_size[0]
-    terminated = rollout["next", "swarm", "terminated"][-1].squeeze(-1)
-    assert steps < 1500 and rollout["next", "done"][-1].all() and terminated.any()
-    assert not rollout["next", "swarm", "terminated"][:-1].any()  # no loss before the last step
+    terminated = rollout["next", "swarm", "terminated"].squeeze(-1)  # (T, 10)
+    lost_at = terminated.any(dim=1).nonzero()
+    assert lost_at.numel() > 0, "random actions must make drones collide and leave"
+    first = int(lost_at[0])
+    assert rollout.batch_size[0] > first + 10, "the episode must go on after the first loss"
+    gone = terminated[first]
+    assert not rollout["next", "swarm", "mask"][first + 1:, gone].any()  # a lost drone stays masked out
     assert rollout["next", "swarm", "reward"].isfinite().all()
     env.close()
