@@ -283,3 +283,18 @@ def test_group_reset_mask_resets_its_world():
     td = env.reset(td)
     assert td["state"][2, -1] == 0 and (td["state"][[0, 1, 3], -1] > 0).all()
     assert torch.equal(td[GROUP, "observation"][[0, 1, 3]], before[GROUP, "observation"][[0, 1, 3]])
+
+
+def test_readme_native_torchrl_example_runs_as_written():
+    """The README's native-TorchRL block, executed verbatim: 500 steps of 32 worlds of 20 drones."""
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    start = readme.index("```python", readme.index("**TorchRL, native**"))
+    code = readme[start + len("```python"):readme.index("```", start + 3)]
+    scope: dict = {}
+    exec(compile(code, "README.md (native TorchRL)", "exec"), scope)
+    td = scope["td"]
+    assert td["next", "drones", "reward"].shape == (32, 500, 20, 1)
+    assert td["next", "drones", "reward"].isfinite().all()
+    assert td["drones", "observation"].shape == (32, 500, 20, 41)
