@@ -110,7 +110,7 @@ class ShepherdingPolicy:
     step, which a long closed-loop run amplifies). ``from_state=True`` evaluates the controller's own
     formula instead, in float64 on the env's negotiated centre, line-of-sight graph and roles
     (``view.centre``, ``view.los``, ``view.herding``): bit for bit the controller on the same state (the
-    paper's study, :func:`herdsim.envs.pointmass.simulate`; exact sensing only).
+    paper's study, :func:`herdsim.envs.study.simulate`; exact sensing only).
 
     Args:
         params: law parameters (use the env's r_s and m: ``ShepherdingParams(r_s=config.sensing_range)``).

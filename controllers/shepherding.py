@@ -182,7 +182,7 @@ class ShepherdingController:
     After each call, ``centre`` (the negotiated estimates), ``herding`` (``(n,)`` role flags ς) and
     ``graph`` (the metric graph) describe the step, for recording and metrics.
 
-    Robustness hooks (:mod:`.comms`, :mod:`.sensing`, :mod:`herdsim.envs.faults`): ``negotiator``
+    Robustness hooks (:mod:`.comms`, :mod:`.sensing`, :mod:`herdsim.envs.benchmark.faults`): ``negotiator``
     replaces the ideal :class:`Negotiator` (e.g. a ``LossyNegotiator``; give it or ``negotiation``, not
     both); with ``sensing`` the law acts on measured quantities instead of the true ones.
     """

@@ -17,7 +17,8 @@ from typing import Protocol
 import numpy as np
 
 from herdsim.controllers.base import check_range
-from herdsim.envs.pointmass import PointMassSwarm
+from herdsim.envs.physics.pointmass import PointMassSwarm
+from herdsim.envs.render.topdown import top_down_image
 
 ACTION_TYPES = ("acceleration", "attitude", "rotor_thrust")
 """Every action type an env can expose (a backend supports a subset, see ``Backend.action_types``)."""
@@ -162,7 +163,7 @@ class PointMassBackend:
 
 
 class MuJoCoBackend:
-    """Full quadrotors in MuJoCo (:class:`herdsim.envs.quadrotor.QuadrotorSwarm`), one control step per call.
+    """Full quadrotors in MuJoCo (:class:`herdsim.envs.physics.quadrotor.QuadrotorSwarm`), one control step per call.
 
     Actions (per drone, float32 bounds from the vehicle):
 
@@ -177,17 +178,17 @@ class MuJoCoBackend:
     A drone crashes when its state is not finite, it is upside down, or it comes back below
     ``CRASH_HEIGHT`` above the floor after having flown. Terminated drones (:meth:`freeze`: crashed,
     collided, out of the arena or failed) have their motors cut (:meth:`QuadrotorSwarm.disable
-    <herdsim.envs.quadrotor.QuadrotorSwarm.disable>`, as the failures of the flight mission): their thrust
+    <herdsim.envs.physics.quadrotor.QuadrotorSwarm.disable>`, as the failures of the flight mission): their thrust
     decays with the motor lag and they fall, whatever the action says. When MuJoCo diverges, :meth:`apply`
     returns the reason and the state is that before the step
-    (:class:`herdsim.envs.quadrotor.SimulationUnstable`).
+    (:class:`herdsim.envs.physics.quadrotor.SimulationUnstable`).
 
     Args:
         n: number of drones.
         control_dt: control step, s (an integer multiple of the physics step).
         max_acceleration: bound of each acceleration component, m/s².
         flight: physics and low-level control (``n_drones`` and ``control_dt`` are overridden).
-        wind: constant wind and gusts (:mod:`herdsim.envs.disturbances`), redrawn from each reset's generator.
+        wind: constant wind and gusts (:mod:`herdsim.envs.physics.disturbances`), redrawn from each reset's generator.
         vehicles: per-drone mass, inertia and motor randomisation, redrawn at each reset.
     """
 
@@ -204,13 +205,13 @@ class MuJoCoBackend:
     ) -> None:
         from dataclasses import replace
 
-        from herdsim.envs.disturbances import VehicleRandomization, WindConfig, WindField
-        from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm
+        from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig, WindField
+        from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm
 
         check_range("MuJoCoBackend", "n", n, 2)
         check_range("MuJoCoBackend", "max_acceleration", max_acceleration, 0.0, low_open=True)
         if flight is not None and not isinstance(flight, FlightConfig):
-            raise ValueError(f"flight must be a herdsim.envs.quadrotor.FlightConfig, "
+            raise ValueError(f"flight must be a herdsim.envs.physics.quadrotor.FlightConfig, "
                              f"got {type(flight).__name__}")
         config = replace(flight or FlightConfig(), n_drones=int(n), control_dt=float(control_dt))
         self.swarm = QuadrotorSwarm(config)
@@ -221,13 +222,13 @@ class MuJoCoBackend:
         self._renderer = None
         for name, value, kind in (("wind", wind, WindConfig), ("vehicles", vehicles, VehicleRandomization)):
             if value is not None and not isinstance(value, kind):
-                raise ValueError(f"{name} must be a herdsim.envs.disturbances.{kind.__name__} or None, "
+                raise ValueError(f"{name} must be a herdsim.envs.physics.disturbances.{kind.__name__} or None, "
                                  f"got {type(value).__name__}")
         self.vehicles = vehicles
         self.wind = None if wind is None else WindField(wind, self.n, self.swarm.control_dt)
 
     def reset(self, positions: np.ndarray, rng: np.random.Generator) -> None:
-        from herdsim.envs.disturbances import apply_vehicles
+        from herdsim.envs.physics.disturbances import apply_vehicles
 
         positions = np.asarray(positions, dtype=float)
         if positions.shape != (self.n, 3):
@@ -279,7 +280,7 @@ class MuJoCoBackend:
         raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
 
     def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> str | None:
-        from herdsim.envs.quadrotor import SimulationUnstable
+        from herdsim.envs.physics.quadrotor import SimulationUnstable
 
         swarm, frozen = self.swarm, self._frozen
         try:  # frozen drones: motors cut (their commands count for nothing), zero commands for a calm stack
@@ -317,7 +318,7 @@ class MuJoCoBackend:
 
     def render(self, width: int, height: int, herding: np.ndarray | None, target: np.ndarray | None,
                rows: slice | None = None) -> np.ndarray:
-        from herdsim.envs.rendering import SwarmRenderer
+        from herdsim.envs.render.rendering import SwarmRenderer
 
         if self._renderer is None or (self._renderer.width, self._renderer.height) != (width, height):
             if self._renderer is not None:
@@ -349,72 +350,3 @@ class MuJoCoBackend:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-COLOURS = {
-    "background": (250, 250, 250), "grid": (225, 225, 225), "herded": (40, 90, 200),
-    "herding": (235, 130, 20), "lost": (160, 160, 160), "target": (200, 30, 30),
-}
-
-
-def top_down_image(
-    positions: np.ndarray, alive: np.ndarray, herding: np.ndarray | None, target: np.ndarray | None,
-    width: int, height: int, body_radius: float = 0.75, min_extent: float = 30.0,
-) -> np.ndarray:
-    """A top-down picture of a planar swarm, drawn with numpy (no GL, no loop over drones).
-
-    The view follows the live drones (their bounding box plus a margin, at least ``min_extent`` m wide);
-    grid lines every 10 m; herding drones orange, herded blue, lost grey, the target a red cross.
-
-    Args:
-        positions: ``(n, 2)`` horizontal positions, m.
-        alive: ``(n,)`` bool.
-        herding: optional ``(n,)`` bool role flags ς.
-        target: optional ``(2,)`` target centre, m.
-        width, height: image size in pixels.
-        body_radius: drawn drone radius, m (at least 2 pixels).
-        min_extent: smallest shown width of the world, m.
-
-    Returns:
-        ``(height, width, 3)`` uint8 RGB.
-    """
-    image = np.empty((height, width, 3), dtype=np.uint8)
-    image[:] = COLOURS["background"]
-    shown = positions[alive] if alive.any() else positions
-    shown = shown[np.isfinite(shown).all(axis=1)]
-    if shown.size == 0:
-        return image
-    low, high = shown.min(axis=0), shown.max(axis=0)
-    centre = 0.5 * (low + high)
-    extent = max(min_extent, 1.2 * float(np.max(high - low)) + 4.0 * body_radius)
-    px_per_m = min(width, height) / extent
-
-    def to_pixel(xy: np.ndarray) -> np.ndarray:  # (k, 2) m -> (k, 2) int (column, row), y up
-        col = (xy[:, 0] - centre[0]) * px_per_m + 0.5 * width
-        row = 0.5 * height - (xy[:, 1] - centre[1]) * px_per_m
-        return np.stack([col, row], axis=1).round().astype(np.int64)
-
-    xs = centre[0] + (np.arange(width) + 0.5 - 0.5 * width) / px_per_m  # world x of each pixel column
-    ys = centre[1] - (np.arange(height) + 0.5 - 0.5 * height) / px_per_m  # world y of each pixel row
-    image[:, np.flatnonzero(np.diff(np.floor(xs / 10.0)))] = COLOURS["grid"]
-    image[np.flatnonzero(np.diff(np.floor(ys / 10.0)))] = COLOURS["grid"]
-    colour = np.tile(np.array(COLOURS["herded"], dtype=np.uint8), (positions.shape[0], 1))
-    if herding is not None:
-        colour[herding] = COLOURS["herding"]
-    colour[~alive] = COLOURS["lost"]
-    radius = max(2, round(body_radius * px_per_m))
-    dy, dx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
-    disc = np.stack([dx[dx**2 + dy**2 <= radius**2], dy[dx**2 + dy**2 <= radius**2]], axis=1)  # (k, 2)
-    finite = np.isfinite(positions).all(axis=1)
-    pixels = to_pixel(positions[finite])[:, None, :] + disc[None]  # (n, k, 2)
-    col, row = pixels[..., 0], pixels[..., 1]
-    inside = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    drone = np.broadcast_to(np.arange(int(finite.sum()))[:, None], inside.shape)
-    image[row[inside], col[inside]] = colour[finite][drone[inside]]
-    if target is not None and np.isfinite(target).all():
-        c, r = to_pixel(np.asarray(target, dtype=float)[None])[0]
-        arm = np.arange(-2 * radius, 2 * radius + 1)
-        for rr, cc in ((r + arm, c + arm), (r - arm, c + arm)):  # the two strokes of the cross
-            keep = (rr >= 0) & (rr < height) & (cc >= 0) & (cc < width)
-            image[rr[keep], cc[keep]] = COLOURS["target"]
-    return image

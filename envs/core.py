@@ -50,10 +50,9 @@ from herdsim.controllers.negotiation import Negotiator, VirtualCentre
 from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
 from herdsim.controllers.policies import SwarmView
 from herdsim.controllers.sensing import SensingModel
-from herdsim.envs import metrics
 from herdsim.envs.backends import Backend, PointMassBackend
-from herdsim.envs.swarm_env import STATE_PER_DRONE, TIME_LIMIT, SwarmEnvConfig
-from herdsim.envs.tasks import (
+from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark.tasks import (
     REWARD_TERMS,
     TERMINATION_CAUSES,
     Episodes,
@@ -61,6 +60,7 @@ from herdsim.envs.tasks import (
     reward_terms,
     terminations,
 )
+from herdsim.envs.swarm_env import STATE_PER_DRONE, TIME_LIMIT, SwarmEnvConfig
 
 MAX_WORLDS = 4096
 """Most worlds one core steps (memory grows with n_worlds · n)."""
@@ -72,7 +72,7 @@ def make_backend(config: SwarmEnvConfig, n_worlds: int = 1) -> Backend:
     if config.backend == "pointmass":
         return PointMassBackend(total, config.control_dt, config.max_acceleration * config.scale)
     from herdsim.envs.backends import MuJoCoBackend
-    from herdsim.envs.quadrotor import MAX_DRONES
+    from herdsim.envs.physics.quadrotor import MAX_DRONES
 
     if n_worlds > 1 and (config.wind is not None or config.vehicles is not None):
         raise ValueError(f"wind and vehicles draw per MuJoCo model and need n_worlds=1 (got n_worlds = {n_worlds})")

@@ -3,17 +3,17 @@
 A flight is one episode of the batched core (:class:`herdsim.envs.core.SingleWorldCore`) on the MuJoCo
 backend: :class:`MissionConfig` holds the user's options and maps them onto a
 :class:`~herdsim.envs.swarm_env.SwarmEnvConfig` (:meth:`MissionConfig.env_config`) whose task is
-:class:`~herdsim.envs.tasks.MissionTask` (``flight='mission'``) or
-:class:`~herdsim.envs.tasks.AggregateTask` (``flight='aggregate'``). The timeline lives in the task;
+:class:`~herdsim.envs.benchmark.tasks.MissionTask` (``flight='mission'``) or
+:class:`~herdsim.envs.benchmark.tasks.AggregateTask` (``flight='aggregate'``). The timeline lives in the task;
 :class:`FlightMission` only feeds the scripted policy's actions to the core and records what the core holds.
 
 The swarm law flies as its scripted policy (:mod:`herdsim.controllers.policies`): the shepherding scheme as
 :class:`~herdsim.controllers.policies.ShepherdingPolicy` on the drones' observations (the negotiation runs
 in the core, each drone's radio), the baselines as state-based policies reading ``core.view()``. Their
 horizontal accelerations go through the converter and attitude control of
-:class:`herdsim.envs.quadrotor.QuadrotorSwarm`, which MuJoCo steps.
+:class:`herdsim.envs.physics.quadrotor.QuadrotorSwarm`, which MuJoCo steps.
 
-Timeline of the ``mission`` flight (:class:`~herdsim.envs.tasks.MissionTask`, all times configurable):
+Timeline of the ``mission`` flight (:class:`~herdsim.envs.benchmark.tasks.MissionTask`, all times configurable):
 
     reset                  negotiation first (SPEC §2.3 rule 4): the drones, on the ground, negotiate the
                            virtual centre until every estimate agrees within ``init_tolerance`` (at most
@@ -28,7 +28,7 @@ Timeline of the ``mission`` flight (:class:`~herdsim.envs.tasks.MissionTask`, al
 The ``aggregate`` flight starts with the swarm already hovering at altitude and only aggregates.
 
 Start positions: random and connected (``start_spacing``, drawn from ``seed``), or a user's
-(``positions``, :func:`herdsim.envs.layouts.load_positions`; ``herdsim fly --positions FILE``), which become
+(``positions``, :func:`herdsim.envs.benchmark.layouts.load_positions`; ``herdsim fly --positions FILE``), which become
 ``SwarmEnvConfig.positions``.
 
 Robustness (all optional) maps onto the core's one robustness config: ``faults`` (failures, ``comms``,
@@ -57,15 +57,15 @@ from herdsim.controllers.policies import ControllerPolicy, Policy, ShepherdingPo
 from herdsim.controllers.registry import CONTROLLERS, make_controller
 from herdsim.controllers.sensing import SensingParams
 from herdsim.controllers.shepherding import ShepherdingParams
-from herdsim.envs import metrics
+from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark.faults import FailureEvent, FailureSchedule, FaultConfig
+from herdsim.envs.benchmark.layouts import as_positions, check_spacing
+from herdsim.envs.benchmark.scenarios import attachment_cloud
+from herdsim.envs.benchmark.tasks import AggregateTask, MissionTask, Task, TerminationParams
 from herdsim.envs.core import SingleWorldCore, WorldStep
-from herdsim.envs.disturbances import VehicleRandomization, WindConfig
-from herdsim.envs.faults import FailureEvent, FailureSchedule, FaultConfig
-from herdsim.envs.layouts import as_positions, check_spacing
-from herdsim.envs.quadrotor import FlightConfig, SimulationUnstable
-from herdsim.envs.scenarios import attachment_cloud
+from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig
+from herdsim.envs.physics.quadrotor import FlightConfig, SimulationUnstable
 from herdsim.envs.swarm_env import MAX_INIT_SUBSTEPS, TIME_LIMIT, SwarmEnvConfig
-from herdsim.envs.tasks import AggregateTask, MissionTask, Task, TerminationParams
 
 FLIGHTS = ("mission", "aggregate")
 ARENA_MARGIN = 1000.0
@@ -262,12 +262,12 @@ class FlightMission:
         self.env_config = config.env_config(layout)
         self.core = SingleWorldCore(self.env_config)
         self.swarm = self.core.backend.swarm
-        """The :class:`~herdsim.envs.quadrotor.QuadrotorSwarm` the core's backend steps (model, data, state)."""
+        """The :class:`~herdsim.envs.physics.quadrotor.QuadrotorSwarm` the core's backend steps (model, data, state)."""
         self.task = self.core.task
         ground = self.core.ground if config.flight == "mission" else None
         n = config.n_drones
         self.climb_end = self.task.law_start(n, config.altitude, ground) if config.flight == "mission" else 0.0
-        """When the swarm law starts, s (the task's :meth:`~herdsim.envs.tasks.MissionTask.law_start`)."""
+        """When the swarm law starts, s (the task's :meth:`~herdsim.envs.benchmark.tasks.MissionTask.law_start`)."""
         self.track_start = (self.task.track_start(n, config.altitude, ground) if config.flight == "mission"
                             else float("inf"))
         """When the reference starts to move, s (inf for the aggregate flight)."""

@@ -14,10 +14,10 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from herdsim.envs.benchmark.tasks import REWARD_TERMS, TERMINATION_CAUSES
 from herdsim.envs.core import CoreBackedEnv, SingleWorldCore
 from herdsim.envs.pettingzoo_env import VERSION, checked_config, has_bool
 from herdsim.envs.swarm_env import SwarmEnvConfig, check_seed
-from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
 
 ENV_IDS = {"aggregate": f"herdsim/Aggregate-v{VERSION}", "track": f"herdsim/Track-v{VERSION}",
            "mission": f"herdsim/Mission-v{VERSION}"}

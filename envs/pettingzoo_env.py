@@ -21,9 +21,9 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
+from herdsim.envs.benchmark.tasks import REWARD_TERMS, TERMINATION_CAUSES
 from herdsim.envs.core import CoreBackedEnv, SingleWorldCore
 from herdsim.envs.swarm_env import SwarmEnvConfig, check_seed
-from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
 
 VERSION = 0
 """Env version (the ``-v0`` of the Gymnasium ids); bump on any change to spaces, dynamics or rewards."""
@@ -76,7 +76,7 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
     drone's communication layer over the metric graph within ``sensing_range``. Non-flag entries are
     clipped to ±1e6. ``state()`` (``state_space``) is a global state for centralised critics.
 
-    **Reward**: the sum of the named terms of :mod:`herdsim.envs.tasks` — cohesion, separation,
+    **Reward**: the sum of the named terms of :mod:`herdsim.envs.benchmark.tasks` — cohesion, separation,
     uniformity, alignment, effort, connectivity (team), altitude, termination — each reported in
     ``infos[agent]["reward_terms"]``; every term is a weight (``rewards``) times a value in [−1, 0].
 
@@ -90,9 +90,9 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
     termination penalty); ``infos[agent]["termination_cause"]`` says which. All live drones are truncated after
     ``episode_seconds`` (default: the task's, 30 / 60 / 60–90 s), with ``infos[agent]["truncation_reason"] =
     "time_limit"``; if the MuJoCo simulation diverges, the step is undone and every live drone is truncated with the
-    reason there instead (last observation, zero reward). The swarm metrics (:func:`herdsim.envs.metrics.snapshot`
-    of the live drones, undefined ones left out, plus ``alive``) are in ``infos[agent]["metrics"]`` on the last step
-    (and every ``metrics_every`` steps if set).
+    reason there instead (last observation, zero reward). The swarm metrics
+    (:func:`herdsim.envs.benchmark.metrics.snapshot` of the live drones, undefined ones left out, plus ``alive``) are
+    in ``infos[agent]["metrics"]`` on the last step (and every ``metrics_every`` steps if set).
 
     **Arguments**: the fields of :class:`~herdsim.envs.swarm_env.SwarmEnvConfig` as keywords — backend, n_drones,
     task, scenario, action_type, control_rate_hz, episode_seconds, seed, render_mode, render_size, max_acceleration,

@@ -9,7 +9,7 @@ Robustness (all optional, drawn from the episode's generator so that the same se
 ``comms`` makes the negotiation radio lossy and late (:class:`~herdsim.controllers.comms.LossyNegotiator`);
 ``sensing`` puts noise and a field of view on what each drone measures, hence on its observation
 (:class:`~herdsim.controllers.sensing.SensingModel`, the same model as the scripted controllers' hook);
-``failures`` cuts drones out at given times (:mod:`herdsim.envs.faults`): they terminate with cause
+``failures`` cuts drones out at given times (:mod:`herdsim.envs.benchmark.faults`): they terminate with cause
 ``"failure"``, leave every graph and the negotiation (the others negotiate on among themselves) and, on
 MuJoCo, fall with their motors cut, as in the flight mission.
 """
@@ -27,16 +27,16 @@ from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.negotiation import MAX_SUBSTEPS, NegotiationParams, stable_substeps
 from herdsim.controllers.sensing import SensingParams
 from herdsim.envs.backends import ACTION_TYPES
-from herdsim.envs.disturbances import VehicleRandomization, WindConfig
-from herdsim.envs.faults import FailureSchedule, RandomFailures
-from herdsim.envs.layouts import as_positions, check_spacing
-from herdsim.envs.scenarios import RSA_JAMMING_COVERAGE, SCENARIOS, scenario_parameters
-from herdsim.envs.tasks import (
+from herdsim.envs.benchmark.faults import FailureSchedule, RandomFailures
+from herdsim.envs.benchmark.layouts import as_positions, check_spacing
+from herdsim.envs.benchmark.scenarios import RSA_JAMMING_COVERAGE, SCENARIOS, scenario_parameters
+from herdsim.envs.benchmark.tasks import (
     TASKS,
     RewardParams,
     TerminationParams,
     TrackTask,
 )
+from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig
 
 BACKENDS = ("pointmass", "mujoco")
 RENDER_MODES = (None, "rgb_array")
@@ -81,9 +81,9 @@ class SwarmEnvConfig:
     """Number of drones n, in [2, 10 000] (MuJoCo: at most ``quadrotor.MAX_DRONES``); agents are drone_0 …
     drone_{n-1}. Scenario 'case4' (a ring) needs enough drones to be connected at ``sensing_range``."""
     task: str = "aggregate"
-    """A key of :data:`herdsim.envs.tasks.TASKS`: 'aggregate', 'track' or 'mission'."""
+    """A key of :data:`herdsim.envs.benchmark.tasks.TASKS`: 'aggregate', 'track' or 'mission'."""
     scenario: str | None = None
-    """Initial layout, a key of :data:`herdsim.envs.scenarios.SCENARIOS` (None: the task's default)."""
+    """Initial layout, a key of :data:`herdsim.envs.benchmark.scenarios.SCENARIOS` (None: the task's default)."""
     action_type: str = "acceleration"
     """'acceleration' (both backends); 'attitude' or 'rotor_thrust' (MuJoCo only)."""
     control_rate_hz: float = 50.0
@@ -114,7 +114,7 @@ class SwarmEnvConfig:
     sub-steps that are stable for any graph of n drones, ``negotiation.stable_substeps``). Its
     ``init_time > 0`` is the negotiation-first phase, the one option of every runner: at each reset the
     drones negotiate, held still, until their estimates agree within ``init_tolerance`` or ``init_time`` s
-    have passed (``SwarmCore.init_seconds`` reports how long; ``pointmass.simulate(initialise=True)``
+    have passed (``SwarmCore.init_seconds`` reports how long; ``study.simulate(initialise=True)``
     refuses to ask for it with a zero time)."""
     rewards: RewardParams = field(default_factory=RewardParams)
     """Reward weights and scales."""
@@ -125,7 +125,7 @@ class SwarmEnvConfig:
     """Add ``metrics.snapshot`` to the infos every this many steps (0: only at the episode's end), an integer
     in [0, ``MAX_EPISODE_STEPS``]."""
     flight: Any = None
-    """MuJoCo backend only: a ``herdsim.envs.quadrotor.FlightConfig`` (None: its defaults)."""
+    """MuJoCo backend only: a ``herdsim.envs.physics.quadrotor.FlightConfig`` (None: its defaults)."""
     comms: CommsParams | None = None
     """The drones' negotiation radio: packet loss, delay, bandwidth (None: ideal, as in the paper)."""
     sensing: SensingParams | None = None
@@ -151,7 +151,8 @@ class SwarmEnvConfig:
     ``(n_drones, 3)`` array of finite numbers, swarm units, no two drones closer than
     ``termination.collision_distance``; every reset starts there (the informed drones and the faults are
     still drawn per episode). The third column is not used: start heights are the task's. Stored as a
-    tuple of rows; read it as an array with ``start_positions``; files: ``herdsim.envs.layouts.load_positions``."""
+    tuple of rows; read it as an array with ``start_positions``; files:
+    ``herdsim.envs.benchmark.layouts.load_positions``."""
     task_params: Any = None
     """The task with non-default fields, an instance of ``TASKS[task]`` (e.g. ``MissionTask(aggregate_seconds=35)``;
     None: the task's defaults)."""
@@ -337,11 +338,11 @@ class SwarmEnvConfig:
 
     def _check_flight(self, owner: str) -> None:
         """The MuJoCo backend's ``FlightConfig`` at this size and control rate is valid."""
-        from herdsim.envs.quadrotor import MAX_DRONES, FlightConfig
+        from herdsim.envs.physics.quadrotor import MAX_DRONES, FlightConfig
 
         flight = self.flight
         if flight is not None and not isinstance(flight, FlightConfig):
-            raise ValueError(f"{owner}.flight = {flight!r} is invalid: it must be a herdsim.envs.quadrotor."
+            raise ValueError(f"{owner}.flight = {flight!r} is invalid: it must be a herdsim.envs.physics.quadrotor."
                              "FlightConfig or None")
         if self.n_drones > MAX_DRONES:
             raise ValueError(f"{owner}.n_drones = {self.n_drones!r} is invalid with backend='mujoco': it must be "

@@ -68,7 +68,7 @@ class HerdTorchRLEnv(EnvBase):
                                                            either (the core's ``ended``)
     ================================ ============ ======== ==================================================
 
-    **Reward**: the sum of the named terms of :mod:`herdsim.envs.tasks` (cohesion, separation, uniformity,
+    **Reward**: the sum of the named terms of :mod:`herdsim.envs.benchmark.tasks` (cohesion, separation, uniformity,
     alignment, effort, connectivity, altitude, termination), per drone, as the other envs give them.
 
     **Done semantics**: a drone that terminates in a step gets that step's reward and ``done = terminated =

@@ -16,9 +16,9 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from herdsim.envs.benchmark.tasks import REWARD_TERMS, TERMINATION_CAUSES
 from herdsim.envs.core import SwarmCore
 from herdsim.envs.swarm_env import SwarmEnvConfig
-from herdsim.envs.tasks import REWARD_TERMS, TERMINATION_CAUSES
 
 
 class HerdVectorEnv(VectorEnv):

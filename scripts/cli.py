@@ -108,8 +108,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"herdsim {args.command}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
     except RuntimeError as err:  # a diverging simulation or no working renderer: why, in one line
-        from herdsim.envs.quadrotor import SimulationUnstable
-        from herdsim.envs.rendering import RenderingUnavailableError
+        from herdsim.envs.physics.quadrotor import SimulationUnstable
+        from herdsim.envs.render.rendering import RenderingUnavailableError
 
         if args.verbose or not isinstance(err, (SimulationUnstable, RenderingUnavailableError)):
             raise

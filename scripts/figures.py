@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from herdsim.envs.io import atomic_path
-from herdsim.envs.pointmass import Trajectory
+from herdsim.envs.study import Trajectory
 
 HERDING_COLOUR, HERDED_COLOUR = "tab:blue", "tab:green"
 METHOD_COLOURS = {"shepherding": "tab:red", "olfati": "tab:purple", "olfati2": "tab:pink",

@@ -82,8 +82,8 @@ class CsvLog:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from herdsim.envs.benchmark.layouts import check_spacing, load_positions
     from herdsim.envs.flight import FlightMission, MissionConfig, load_mission_config
-    from herdsim.envs.layouts import check_spacing, load_positions
 
     if args.control_hz is not None and not (math.isfinite(args.control_hz) and args.control_hz > 0.0):
         raise UserInputError(f"--control-hz {args.control_hz:g} is invalid: give a rate in Hz > 0 that divides the "
@@ -106,8 +106,8 @@ def run(args: argparse.Namespace) -> int:
         mission = FlightMission(config)  # compiles the scene: errors (assets, config) surface before any output
     video = renderer = clock = None
     if args.video:
-        from herdsim.envs.rendering import SwarmRenderer
-        from herdsim.envs.video import FrameClock, VideoWriter
+        from herdsim.envs.render.rendering import SwarmRenderer
+        from herdsim.envs.render.video import FrameClock, VideoWriter
 
         with user_input("--video: "):  # a bad suffix or size: one line
             video = VideoWriter(args.video, fps=args.fps)  # fails now if the path is not writable
@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         if clock.due(step[0]):
             camera = None
             if args.camera == "track":
-                from herdsim.envs.rendering import tracking_camera
+                from herdsim.envs.render.rendering import tracking_camera
 
                 camera = tracking_camera(m.swarm.positions(), aspect=args.width / args.height)
             video.append(renderer.render(m.swarm.data, camera=camera))

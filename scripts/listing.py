@@ -11,7 +11,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from herdsim.controllers.registry import CONTROLLERS
-    from herdsim.envs.scenarios import SCENARIOS
+    from herdsim.envs.benchmark.scenarios import SCENARIOS
 
     if args.what in ("scenarios", "all"):
         print("scenarios:")
@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
         for name, entry in CONTROLLERS.items():
             print(f"  {name:12s} {entry.label}: {entry.description}")
     if args.what in ("tasks", "all"):
-        from herdsim.envs.tasks import TASKS
+        from herdsim.envs.benchmark.tasks import TASKS
 
         print("tasks (herdsim.envs.parallel_env(task=...)):")
         for name, task in TASKS.items():

@@ -29,11 +29,11 @@ import numpy as np
 
 from herdsim.controllers.observation_layout import build_observations
 from herdsim.controllers.policies import ShepherdingPolicy
+from herdsim.envs.benchmark.tasks import reward_terms
 from herdsim.envs.core import SingleWorldCore
 from herdsim.envs.gym_env import HerdGymEnv
 from herdsim.envs.pettingzoo_env import HerdParallelEnv
 from herdsim.envs.swarm_env import SwarmEnvConfig
-from herdsim.envs.tasks import reward_terms
 from herdsim.envs.vector_env import HerdVectorEnv
 
 APIS = ("parallel", "gym")
@@ -213,7 +213,7 @@ def main(argv: list[str] | None = None) -> None:
             SwarmEnvConfig(backend=backend, n_drones=n, task="aggregate", control_rate_hz=args.control_rate)
     rows: list[dict] = []
     backends = [b for b in args.backends
-                if b == "pointmass" or importlib.util.find_spec("herdsim.envs.quadrotor") is not None]
+                if b == "pointmass" or importlib.util.find_spec("herdsim.envs.physics.quadrotor") is not None]
     print(f"control rate {args.control_rate:g} Hz, task aggregate, one process "
           "(numpy threads as configured; set OMP_NUM_THREADS=1 for one core)\n")
     print("| interface | backend | n | agent-steps/s, random | (mean live drones) | agent-steps/s, scripted "

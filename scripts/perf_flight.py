@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from herdsim.controllers import flight_kernels
-from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, build_model
+from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm, build_model
 
 DEFAULT_SIZES = (1, 10, 50, 200, 1000)
 

@@ -20,8 +20,8 @@ import numpy as np
 
 from herdsim.controllers.negotiation import NegotiationParams
 from herdsim.controllers.shepherding import ShepherdingController
-from herdsim.envs.pointmass import PointMassSwarm
-from herdsim.envs.scenarios import attachment_cloud
+from herdsim.envs.benchmark.scenarios import attachment_cloud
+from herdsim.envs.physics.pointmass import PointMassSwarm
 
 
 def settled_lattice(n: int, spacing: float, rng: np.random.Generator) -> np.ndarray:

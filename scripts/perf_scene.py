@@ -3,22 +3,22 @@
     herdsim perf scene                      # N = 50, 200, 1000, old and new method side by side
     python -m herdsim.scripts.perf_scene --drones 50 200 --json scene.json
 
-Every measurement is a fresh Python process (``herdsim.envs.quadrotor`` imported first, its import time
+Every measurement is a fresh Python process (``herdsim.envs.physics.quadrotor`` imported first, its import time
 reported apart) with ``HERDSIM_CACHE`` set to a new empty folder for the cold build; the warm build is a
 second fresh process on the folder the cold one filled. The methods, in the same run:
 
 * ``old``: what herdsim did before issue 11, copied here as the baseline: ``dm_control.mjcf`` attaches the
-  robot file N times (:func:`herdsim.envs.quadrotor.compose_mjcf`), the XML is cached, and every build
+  robot file N times (:func:`herdsim.envs.physics.quadrotor.compose_mjcf`), the XML is cached, and every build
   compiles it (``MjModel.from_xml_string``);
-* ``new``: :func:`herdsim.envs.quadrotor.build_model`: dm_control composes the arena with one drone, the
-  drone's elements are replicated in the XML tree (:func:`~herdsim.envs.quadrotor.replicate_drones`), MuJoCo
+* ``new``: :func:`herdsim.envs.physics.quadrotor.build_model`: dm_control composes the arena with one drone, the
+  drone's elements are replicated in the XML tree (:func:`~herdsim.envs.physics.quadrotor.replicate_drones`), MuJoCo
   compiles it once and the compiled model is cached as ``.mjb``, which a warm build loads;
 * ``mjspec`` (only with ``--methods``, for the record): N ``mujoco.MjSpec.attach`` calls, chunked
   (:func:`_mjspec_build`); the same model, no cache.
 
 Columns: cold and warm build seconds of each method, the cold speed-up, the part of the new cold build
 spent composing the XML (dm_control + replication; the rest is MuJoCo's compiler and writing the cache),
-and the import time of ``herdsim.envs.quadrotor``. Wall-clock on a possibly shared machine; ``--json
+and the import time of ``herdsim.envs.physics.quadrotor``. Wall-clock on a possibly shared machine; ``--json
 PATH`` writes every row with named fields.
 """
 
@@ -43,7 +43,7 @@ def _old_build(n: int) -> None:
     import hashlib
     from pathlib import Path
 
-    from herdsim.envs import quadrotor
+    from herdsim.envs.physics import quadrotor
 
     path = Path(quadrotor.cache_dir()) / f"old_scene_{n}_{hashlib.sha256(str(n).encode()).hexdigest()[:8]}.xml"
     if path.exists():
@@ -66,7 +66,7 @@ def _mjspec_build(n: int, chunk: int = 32) -> mujoco.MjModel:
     from dm_control import mjcf
 
     from herdsim.assets import asset_path
-    from herdsim.envs import quadrotor
+    from herdsim.envs.physics import quadrotor
 
     arena = mjcf.from_path(str(asset_path("scene.xml")))
     arena.compiler.fusestatic = True
@@ -92,7 +92,7 @@ def _mjspec_build(n: int, chunk: int = 32) -> mujoco.MjModel:
 def _child(method: str, n: int) -> None:
     """Run in the measuring process: print one JSON line of seconds."""
     start = time.perf_counter()
-    from herdsim.envs import quadrotor
+    from herdsim.envs.physics import quadrotor
 
     imported = time.perf_counter()
     compose = [0.0]

@@ -8,9 +8,9 @@ reproduction resumes. Each run stores the options that made it (case, method, se
 resume reuses only runs made with the same options and refuses, before running anything, a folder whose
 runs were made with others (or cannot be read), saying which file and how to go on. Figures are drawn
 from the saved runs at the end. ``--layout FILE`` runs the methods from your start positions instead of the
-four cases (``herdsim.envs.layouts.load_positions``; the same path as ``SwarmEnvConfig.positions``).
+four cases (``herdsim.envs.benchmark.layouts.load_positions``; the same path as ``SwarmEnvConfig.positions``).
 
-Every run goes through the one swarm core (:func:`herdsim.envs.pointmass.simulate`).
+Every run goes through the one swarm core (:func:`herdsim.envs.study.simulate`).
 """
 
 from __future__ import annotations
@@ -29,11 +29,11 @@ import numpy as np
 from tqdm import tqdm
 
 from herdsim.controllers.registry import CONTROLLERS, make_controller
-from herdsim.envs import metrics
+from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark.layouts import load_positions
+from herdsim.envs.benchmark.scenarios import Scenario, from_positions, make_scenario
 from herdsim.envs.io import UserInputError, ensure_writable_dir, write_json, write_text
-from herdsim.envs.layouts import load_positions
-from herdsim.envs.pointmass import Trajectory, simulate
-from herdsim.envs.scenarios import Scenario, from_positions, make_scenario
+from herdsim.envs.study import Trajectory, simulate
 
 log = logging.getLogger(__name__)
 

@@ -62,8 +62,8 @@ class _CountWarnings(logging.Handler):
 def soak_config(n: int, seconds: float, window: float, wind: float, seed: int, sample_every: float = 1.0):
     """The soak's ``MissionConfig``, after checking every option (``ValueError`` naming the one at fault)."""
     from herdsim.controllers.base import check_range
-    from herdsim.envs.disturbances import WindConfig
     from herdsim.envs.flight import MissionConfig
+    from herdsim.envs.physics.disturbances import WindConfig
 
     check_range("soak", "window", window, 0.0, low_open=True)
     check_range("soak", "sample_every", sample_every, 0.0, low_open=True)

@@ -228,7 +228,7 @@ def make_vec_env(n: int, copies: int, seeds: list[int], args: Args, alive_bonus:
 
 def default_alive_bonus() -> float:
     """Sum of the per-step reward weights (all but the one-off termination penalty)."""
-    from herdsim.envs.tasks import REWARD_TERMS, RewardParams
+    from herdsim.envs.benchmark.tasks import REWARD_TERMS, RewardParams
 
     params = RewardParams()
     return float(sum(getattr(params, name) for name in REWARD_TERMS if name != "termination"))

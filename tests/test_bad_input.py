@@ -14,11 +14,11 @@ import warnings
 import numpy as np
 import pytest
 
-from herdsim.envs.disturbances import VehicleRandomization, WindConfig
 from herdsim.envs.flight import FlightMission, MissionConfig, load_mission_config
 from herdsim.envs.gym_env import HerdGymEnv
 from herdsim.envs.pettingzoo_env import parallel_env
-from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, SimulationUnstable
+from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig
+from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm, SimulationUnstable
 from herdsim.envs.swarm_env import SwarmEnvConfig
 from herdsim.scripts.cli import main
 

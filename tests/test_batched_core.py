@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 
 import herdsim.envs  # noqa: F401  (registers the ids)
 from herdsim.controllers.graph import metric_graph, world_metric_graph
+from herdsim.envs.benchmark.faults import RandomFailures
 from herdsim.envs.core import SingleWorldCore, SwarmCore
-from herdsim.envs.faults import RandomFailures
 from herdsim.envs.gym_env import ENV_IDS, HerdGymEnv
 from herdsim.envs.swarm_env import SwarmEnvConfig
 from herdsim.envs.vector_env import HerdVectorEnv

@@ -124,7 +124,7 @@ def test_row_records_collisions_settle_time_and_tracking():
 
 
 def test_video_of_a_cell(tmp_path):
-    from herdsim.envs.video import read_video
+    from herdsim.envs.render.video import read_video
 
     path = tmp_path / "cell.mp4"
     row = run_cell(Cell("shepherding", "aggregate", None, 6, 0, "pointmass"),

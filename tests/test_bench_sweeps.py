@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-from herdsim.envs.faults import RandomFailures
+from herdsim.envs.benchmark.faults import RandomFailures
 from herdsim.scripts.bench import cli as bench_cli
 from herdsim.scripts.bench.episode import run_cell
 from herdsim.scripts.bench.execution import run_grid

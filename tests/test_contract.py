@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from herdsim.controllers.policies import SCRIPTED_POLICIES, scripted_policy
+from herdsim.envs.benchmark.tasks import REWARD_TERMS, TASKS
 from herdsim.envs.core import SwarmCore
 from herdsim.envs.swarm_env import BACKENDS, SwarmEnvConfig
-from herdsim.envs.tasks import REWARD_TERMS, TASKS
 
 SIZES = {"pointmass": (3, 8, 40), "mujoco": (2, 4, 15)}
 """Per backend: worlds, drones per world, control steps."""

@@ -12,11 +12,11 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from herdsim.controllers.policies import ShepherdingPolicy
 from herdsim.controllers.sensing import SensingParams
+from herdsim.envs.benchmark.faults import FailureSchedule, RandomFailures
+from herdsim.envs.benchmark.tasks import TERMINATION_CAUSES, TerminationParams
 from herdsim.envs.core import SingleWorldCore
-from herdsim.envs.faults import FailureSchedule, RandomFailures
 from herdsim.envs.pettingzoo_env import parallel_env
 from herdsim.envs.swarm_env import SwarmEnvConfig
-from herdsim.envs.tasks import TERMINATION_CAUSES, TerminationParams
 
 NOISE = SensingParams(position_noise=0.2, velocity_noise=0.2, self_position_noise=0.3, self_velocity_noise=0.4)
 
@@ -241,7 +241,7 @@ def test_invalid_failure_and_sensing_parameters_name_the_field(make, field):
 def test_termination_causes_are_exclusive_for_failures():
     assert TERMINATION_CAUSES[-1] == "failure"
     from herdsim.controllers.graph import metric_graph
-    from herdsim.envs.tasks import terminations
+    from herdsim.envs.benchmark.tasks import terminations
 
     xy = np.array([[0.0, 0.0], [0.3, 0.0], [5.0, 0.0]])
     graph = metric_graph(xy, 8.4)

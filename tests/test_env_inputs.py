@@ -21,14 +21,14 @@ from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.negotiation import MAX_SUBSTEPS, NegotiationParams
 from herdsim.controllers.sensing import SensingParams
 from herdsim.envs.backends import ACTION_TYPES
-from herdsim.envs.disturbances import VehicleRandomization, WindConfig
-from herdsim.envs.faults import FailureSchedule, RandomFailures
+from herdsim.envs.benchmark.faults import FailureSchedule, RandomFailures
+from herdsim.envs.benchmark.scenarios import SCENARIOS
+from herdsim.envs.benchmark.tasks import TASKS, RewardParams, TerminationParams
 from herdsim.envs.gym_env import HerdGymEnv
 from herdsim.envs.pettingzoo_env import HerdParallelEnv, env, parallel_env
-from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm
-from herdsim.envs.scenarios import SCENARIOS
+from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig
+from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm
 from herdsim.envs.swarm_env import BACKENDS, INVALID_ACTIONS, RENDER_MODES, SwarmEnvConfig
-from herdsim.envs.tasks import TASKS, RewardParams, TerminationParams
 
 N = 4
 

@@ -19,11 +19,11 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
 import herdsim.controllers
 import herdsim.envs
+from herdsim.envs.benchmark.metrics import SNAPSHOT_KEYS
+from herdsim.envs.benchmark.tasks import REWARD_TERMS, TASKS, TerminationParams
 from herdsim.envs.gym_env import ENV_IDS, HerdGymEnv, register_envs
-from herdsim.envs.metrics import SNAPSHOT_KEYS
 from herdsim.envs.pettingzoo_env import HerdParallelEnv, env, parallel_env
 from herdsim.envs.swarm_env import SwarmEnvConfig
-from herdsim.envs.tasks import REWARD_TERMS, TASKS, TerminationParams
 
 SOURCE_DIRS = tuple(Path(m.__file__).resolve().parent for m in (herdsim.envs, herdsim.controllers))
 """Where herdsim's own code lives (not any path that happens to contain 'herdsim', such as a checkout's .venv)."""

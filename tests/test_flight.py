@@ -62,7 +62,7 @@ def test_invalid_mission_configuration_names_the_field(kwargs, field):
 
 
 def test_fly_command_writes_metrics_plots_and_a_decodable_video(tmp_path):
-    from herdsim.envs.video import read_video
+    from herdsim.envs.render.video import read_video
 
     video = tmp_path / "swarm.mp4"
     code = main(["fly", "--drones", "8", "--flight", "aggregate", "--seconds", "2", "--out", str(tmp_path),

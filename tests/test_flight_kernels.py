@@ -28,7 +28,7 @@ from herdsim.controllers import attitude, converter
 from herdsim.controllers import flight_kernels as fk
 from herdsim.controllers.attitude import allocation_matrix, pd_gains
 from herdsim.controllers.converter import GRAVITY, quat_to_matrix
-from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, motor_alpha
+from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm, motor_alpha
 
 TOL = 1e-10
 SIZES = st.sampled_from([1, 2, 1000])

@@ -1,5 +1,5 @@
 """A user's start positions through the one documented path (``SwarmEnvConfig.positions``,
-``herdsim.envs.layouts.load_positions``): ``herdsim fly --positions FILE`` and the env; the flight on the core
+``herdsim.envs.benchmark.layouts.load_positions``): ``herdsim fly --positions FILE`` and the env; the flight on the core
 (negotiation first until the estimates agree, its duration reported)."""
 
 import json
@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
+from herdsim.envs.benchmark.layouts import load_positions
 from herdsim.envs.flight import FlightMission, MissionConfig
-from herdsim.envs.layouts import load_positions
 from herdsim.envs.pettingzoo_env import parallel_env
 from herdsim.envs.swarm_env import SwarmEnvConfig
 from herdsim.scripts.cli import main

@@ -8,8 +8,8 @@ from conftest import hex_lattice
 from scipy.spatial import Delaunay
 from scipy.spatial.distance import cdist
 
-from herdsim.envs import metrics
-from herdsim.envs.scenarios import annulus, attachment_cloud
+from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark.scenarios import annulus, attachment_cloud
 
 
 def jittered(p: np.ndarray, sigma: float, seed: int) -> np.ndarray:

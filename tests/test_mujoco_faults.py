@@ -8,11 +8,11 @@ import pytest
 
 from herdsim.controllers.comms import CommsParams, LossyNegotiator
 from herdsim.controllers.converter import GRAVITY
-from herdsim.envs.disturbances import VehicleRandomization, WindConfig, WindField, apply_vehicles
-from herdsim.envs.faults import FailureSchedule, FaultConfig
+from herdsim.envs.benchmark.faults import FailureSchedule, FaultConfig
 from herdsim.envs.flight import FlightMission, MissionConfig
 from herdsim.envs.pettingzoo_env import parallel_env
-from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, build_model
+from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig, WindField, apply_vehicles
+from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm, build_model
 
 FAIL_AT = 15.0
 

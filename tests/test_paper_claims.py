@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from herdsim.controllers.registry import make_controller
-from herdsim.envs.metrics import VOID_THRESHOLD
-from herdsim.envs.pointmass import simulate
-from herdsim.envs.scenarios import make_scenario
+from herdsim.envs.benchmark.metrics import VOID_THRESHOLD
+from herdsim.envs.benchmark.scenarios import make_scenario
+from herdsim.envs.study import simulate
 
 
 def run(case, method, seed=0, seconds=None, record_every=50):

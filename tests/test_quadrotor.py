@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from herdsim.assets import asset_path
-from herdsim.envs import quadrotor
-from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, build_model, compose_mjcf
+from herdsim.envs.physics import quadrotor
+from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm, build_model, compose_mjcf
 
 NAMED = {  # object type -> count attribute, for every element a scene can hold here
     mujoco.mjtObj.mjOBJ_BODY: "nbody", mujoco.mjtObj.mjOBJ_JOINT: "njnt", mujoco.mjtObj.mjOBJ_GEOM: "ngeom",

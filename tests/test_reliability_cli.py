@@ -131,7 +131,7 @@ def test_repro_reuses_only_the_same_options_and_force_reruns(repro_done, tmp_pat
 
 
 def test_repro_refuses_a_run_without_recorded_options(repro_done, tmp_path, capsys):
-    from herdsim.envs.pointmass import Trajectory
+    from herdsim.envs.study import Trajectory
 
     out = tmp_path / "rp"
     shutil.copytree(repro_done, out)

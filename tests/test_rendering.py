@@ -7,7 +7,7 @@ import subprocess
 import sys
 import textwrap
 
-from herdsim.envs.rendering import ensure_gl_backend
+from herdsim.envs.render.rendering import ensure_gl_backend
 
 ensure_gl_backend()  # before mujoco's first import in this process (herdsim.envs also does it)
 
@@ -15,8 +15,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from herdsim.envs import rendering  # noqa: E402
-from herdsim.envs.rendering import (  # noqa: E402
+from herdsim.envs.render import rendering  # noqa: E402
+from herdsim.envs.render.rendering import (  # noqa: E402
     BACKENDS,
     RenderingUnavailableError,
     SwarmRenderer,
@@ -24,7 +24,7 @@ from herdsim.envs.rendering import (  # noqa: E402
     select_gl_backend,
     tracking_camera,
 )
-from herdsim.envs.video import FrameClock, VideoWriter, read_video  # noqa: E402
+from herdsim.envs.render.video import FrameClock, VideoWriter, read_video  # noqa: E402
 
 W, H = 320, 240
 COLOURS = ["1 0 0 1", "0 1 0 1", "0 0 1 1", "1 1 0 1", "0 1 1 1", "1 0 1 1"]
@@ -281,7 +281,7 @@ def _python(code: str, env_update: dict[str, str]) -> subprocess.CompletedProces
 
 
 _RENDER_ONE = """
-    from herdsim.envs.rendering import SwarmRenderer, active_gl_backend, ensure_gl_backend
+    from herdsim.envs.render.rendering import SwarmRenderer, active_gl_backend, ensure_gl_backend
     chosen = ensure_gl_backend()
     import mujoco
     m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><light pos="0 0 3"/>'

@@ -15,10 +15,10 @@ from herdsim.controllers.negotiation import NegotiationParams, Negotiator, veloc
 from herdsim.controllers.olfati import OlfatiController
 from herdsim.controllers.sensing import SensingModel, SensingParams, in_field_of_view
 from herdsim.controllers.shepherding import ShepherdingController
-from herdsim.envs import metrics
-from herdsim.envs.faults import FailureEvent, FailureSchedule, FaultConfig, random_failures
-from herdsim.envs.pointmass import Trajectory, simulate
-from herdsim.envs.scenarios import StraightLine, make_scenario
+from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark.faults import FailureEvent, FailureSchedule, FaultConfig, random_failures
+from herdsim.envs.benchmark.scenarios import StraightLine, make_scenario
+from herdsim.envs.study import Trajectory, simulate
 
 DT = 0.01
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from herdsim.controllers.base import PAPER, ReferenceSample
-from herdsim.envs import metrics
-from herdsim.envs.scenarios import (
+from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark.scenarios import (
     SCENARIOS,
     Scenario,
     StraightLine,

@@ -13,8 +13,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from herdsim.envs import quadrotor
-from herdsim.envs.quadrotor import FlightConfig, QuadrotorSwarm, compose_mjcf
+from herdsim.envs.physics import quadrotor
+from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm, compose_mjcf
 
 N = 3
 OBJECTS = ("mjOBJ_BODY", "mjOBJ_JOINT", "mjOBJ_GEOM", "mjOBJ_SITE", "mjOBJ_SENSOR", "mjOBJ_NUMERIC",
@@ -122,7 +122,7 @@ def test_unwritable_cache_still_builds(tmp_path, monkeypatch, caplog):
     blocker = tmp_path / "not_a_dir"
     blocker.write_text("a file where the cache folder should be")
     monkeypatch.setenv("HERDSIM_CACHE", str(blocker / "cache"))
-    with caplog.at_level(logging.WARNING, logger="herdsim.envs.quadrotor"):
+    with caplog.at_level(logging.WARNING, logger="herdsim.envs.physics.quadrotor"):
         model = quadrotor._compiled.__wrapped__(2)
         xml = quadrotor.composed_xml(2)
     assert model.nbody == 3 and xml == compose_mjcf(2).to_xml_string()
@@ -136,7 +136,7 @@ def test_damaged_cache_file_is_rebuilt(tmp_path, monkeypatch, caplog):
     quadrotor._compiled.__wrapped__(2)
     (cached,) = tmp_path.glob("scene_2_*.mjb")
     cached.write_bytes(b"not a MuJoCo model")
-    with caplog.at_level(logging.WARNING, logger="herdsim.envs.quadrotor"):
+    with caplog.at_level(logging.WARNING, logger="herdsim.envs.physics.quadrotor"):
         model = quadrotor._compiled.__wrapped__(2)
     assert any("could not read the cached scene" in r.getMessage() for r in caplog.records)
     assert_same_model(model, reference(2))

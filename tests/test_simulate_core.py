@@ -1,4 +1,4 @@
-"""``pointmass.simulate`` runs through the one swarm core: the same numbers as a law stepped on point masses
+"""``study.simulate`` runs through the one swarm core: the same numbers as a law stepped on point masses
 (bit for bit), and the core's study options (start layout and informed mask, no terminations, unclipped
 actions, the negotiation-first phase, faults as config fields) behave as documented."""
 
@@ -16,12 +16,13 @@ from herdsim.controllers.policies import ShepherdingPolicy
 from herdsim.controllers.registry import make_controller
 from herdsim.controllers.sensing import SensingParams
 from herdsim.controllers.shepherding import ShepherdingController
+from herdsim.envs.benchmark.faults import FailureSchedule, FaultConfig
+from herdsim.envs.benchmark.scenarios import StraightLine, from_positions, make_scenario
+from herdsim.envs.benchmark.tasks import TerminationParams
 from herdsim.envs.core import SingleWorldCore
-from herdsim.envs.faults import FailureSchedule, FaultConfig
-from herdsim.envs.pointmass import PointMassSwarm, centre_target, simulate
-from herdsim.envs.scenarios import StraightLine, from_positions, make_scenario
+from herdsim.envs.physics.pointmass import PointMassSwarm
+from herdsim.envs.study import centre_target, simulate
 from herdsim.envs.swarm_env import SwarmEnvConfig
-from herdsim.envs.tasks import TerminationParams
 
 DT = 0.01
 
@@ -62,7 +63,7 @@ def test_simulate_is_the_law_stepped_alone_bit_for_bit(case, method, seconds):
 def test_the_study_records_what_the_step_acted_on():
     """Each row pairs the state at t with the estimates the law used for the step that ended at t; the
     metrics are those of the recorded arrays."""
-    from herdsim.envs import metrics
+    from herdsim.envs.benchmark import metrics
 
     scenario = make_scenario("track", seed=0)
     traj = simulate(scenario, ShepherdingController(), duration=2.0, record_every=50)

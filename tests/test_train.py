@@ -23,10 +23,10 @@ from herdsim.controllers.learned import (  # noqa: E402
     load_policy,
     shipped_path,
 )
+from herdsim.envs.benchmark.tasks import TerminationParams  # noqa: E402
 from herdsim.envs.core import SingleWorldCore  # noqa: E402
 from herdsim.envs.pettingzoo_env import HerdParallelEnv  # noqa: E402
 from herdsim.envs.swarm_env import SwarmEnvConfig  # noqa: E402
-from herdsim.envs.tasks import TerminationParams  # noqa: E402
 from herdsim.scripts.bench.episode import run_cell  # noqa: E402
 from herdsim.scripts.bench.grid import Cell, EpisodeOptions  # noqa: E402
 from herdsim.scripts.train import (  # noqa: E402

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView, scripted_policy
-from herdsim.envs import metrics
+from herdsim.envs.benchmark import metrics
 from herdsim.envs.core import SingleWorldCore
 from herdsim.scripts.bench.grid import (
     DEFAULT_SCENARIO,
@@ -74,7 +74,7 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
 
     - ``return``: the episode's reward summed over steps, per drone (team mean; lost drones add 0).
     - ``m1``, ``m2``, ``m3``, ``components``, ``void``, ``min_distance``, ``negotiation_pos_error``: the
-      :func:`herdsim.envs.metrics.snapshot` of the live drones at the end (horizontal, swarm units).
+      :func:`herdsim.envs.benchmark.metrics.snapshot` of the live drones at the end (horizontal, swarm units).
     - ``min_distance_episode``: the smallest horizontal distance between two live drones at any step.
     - ``collisions``: drones lost to collisions; ``failed``: drones lost to their scheduled failure;
       ``lost``: drones lost to any cause (failures included); ``alive``: left.
@@ -145,10 +145,10 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
 
 
 def _video_writer(path: str | os.PathLike | None, fps: float) -> contextlib.AbstractContextManager:
-    """A :class:`~herdsim.envs.video.VideoWriter` context (None: a context yielding None)."""
+    """A :class:`~herdsim.envs.render.video.VideoWriter` context (None: a context yielding None)."""
     if path is None:
         return contextlib.nullcontext(None)
-    from herdsim.envs.video import VideoWriter
+    from herdsim.envs.render.video import VideoWriter
 
     return VideoWriter(path, fps=fps)
 

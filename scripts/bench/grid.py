@@ -16,12 +16,12 @@ from herdsim.controllers.base import check_choice, check_range
 from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.policies import SCRIPTED_POLICIES
 from herdsim.controllers.sensing import SensingParams
-from herdsim.envs.disturbances import VehicleRandomization, WindConfig
-from herdsim.envs.faults import RandomFailures
+from herdsim.envs.benchmark.faults import RandomFailures
+from herdsim.envs.benchmark.scenarios import SCENARIOS
+from herdsim.envs.benchmark.tasks import TASKS
 from herdsim.envs.io import MissingDependencyError
-from herdsim.envs.scenarios import SCENARIOS
+from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig
 from herdsim.envs.swarm_env import BACKENDS, SwarmEnvConfig
-from herdsim.envs.tasks import TASKS
 
 BASE_POLICIES = (*SCRIPTED_POLICIES, "random", "idle", "ppo")
 """Policy names :func:`make_policy` knows; ``learned:<path>`` loads any actor checkpoint."""
@@ -204,9 +204,9 @@ class Grid:
     policies: tuple[str, ...] = ("shepherding", "olfati", "earlier_law", "ppo")
     """Policy names (see :func:`make_policy`)."""
     tasks: tuple[str, ...] = ("aggregate",)
-    """Keys of :data:`herdsim.envs.tasks.TASKS`."""
+    """Keys of :data:`herdsim.envs.benchmark.tasks.TASKS`."""
     scenarios: tuple[str | None, ...] = (None,)
-    """Keys of :data:`herdsim.envs.scenarios.SCENARIOS`, or None for the task's default layout."""
+    """Keys of :data:`herdsim.envs.benchmark.scenarios.SCENARIOS`, or None for the task's default layout."""
     sizes: tuple[int, ...] = (20,)
     """Swarm sizes n."""
     seeds: tuple[int, ...] = tuple(range(5))

@@ -1,10 +1,9 @@
-"""Point-mass backend: the paper's double-integrator robots (SPEC §1, eq. 1), vectorised.
+"""The paper's numerical study (SPEC §10): a swarm law run on point-mass robots through the one swarm core.
 
-``PointMassSwarm`` integrates ṗ = v, v̇ = u with semi-implicit Euler at the control period ``dt`` (the
-integrator of the core's point-mass backend). :func:`simulate` runs a swarm law on a
-:class:`~herdsim.envs.scenarios.Scenario` through the one swarm core (:class:`~herdsim.envs.core.SingleWorldCore`)
-and records a :class:`Trajectory` at a chosen stride; :func:`study_config` is the core's configuration of
-such a run (the paper's numerical study: the scenario's start, no terminations, unclipped laws).
+:func:`simulate` runs a law on a :class:`~herdsim.envs.benchmark.scenarios.Scenario` through
+:class:`~herdsim.envs.core.SingleWorldCore` and records a :class:`Trajectory` at a chosen stride;
+:func:`study_config` is the core's configuration of such a run (the scenario's start, no terminations,
+unclipped laws).
 """
 
 from __future__ import annotations
@@ -17,66 +16,18 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from herdsim.controllers.base import SwarmController, SwarmState, as_state, check_range
+from herdsim.controllers.base import SwarmController, check_range
 from herdsim.controllers.negotiation import NegotiationParams, Negotiator
 from herdsim.controllers.policies import ControllerPolicy, Policy, ShepherdingPolicy
 from herdsim.controllers.registry import make_controller
 from herdsim.controllers.shepherding import ShepherdingController
-from herdsim.envs import metrics
+from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark.scenarios import Scenario, StraightThenCircle
 from herdsim.envs.io import write_npz
-from herdsim.envs.scenarios import Scenario, StraightThenCircle
 
 if TYPE_CHECKING:
+    from herdsim.envs.benchmark.faults import FaultConfig
     from herdsim.envs.swarm_env import SwarmEnvConfig
-
-if TYPE_CHECKING:
-    from herdsim.envs.faults import FaultConfig
-
-
-class PointMassSwarm:
-    """n double integrators in d dimensions.
-
-    Args:
-        positions: ``(n, d)`` initial positions, m.
-        velocities: ``(n, d)`` initial velocities, m/s (zeros if None).
-        dt: integration step, s.
-
-    ``alive`` is an ``(n,)`` bool mask; a robot removed with :meth:`fail` stops where it is (v = 0)
-    and ignores further accelerations.
-    """
-
-    def __init__(self, positions: np.ndarray, velocities: np.ndarray | None = None, dt: float = 0.01) -> None:
-        check_range("PointMassSwarm", "dt", dt, 0.0, low_open=True)
-        velocities = np.zeros_like(positions, dtype=float) if velocities is None else velocities
-        state = as_state(positions, velocities)
-        self.positions, self.velocities = state.positions, state.velocities
-        self.dt = float(dt)
-        self.time = 0.0
-        self.alive = np.ones(self.n, dtype=bool)
-
-    @property
-    def n(self) -> int:
-        return self.positions.shape[0]
-
-    def state(self) -> SwarmState:
-        """The current state (copies, so a controller cannot alias the integrator's arrays)."""
-        return SwarmState(self.positions.copy(), self.velocities.copy(), self.time)
-
-    def fail(self, robots: np.ndarray) -> None:
-        """Remove ``robots`` (indices or an ``(n,)`` bool mask): frozen in place from now on."""
-        self.alive[robots] = False
-        self.velocities[robots] = 0.0
-
-    def step(self, accelerations: np.ndarray) -> None:
-        """Advance the alive robots by ``dt`` under ``(n, d)`` accelerations (m/s²): v += u dt, p += v dt."""
-        u = np.asarray(accelerations, dtype=float)
-        if u.shape != self.positions.shape:
-            raise ValueError(f"accelerations must have shape {self.positions.shape}; got {u.shape}")
-        if not np.all(np.isfinite(u)):
-            raise ValueError("accelerations contain NaN or inf; the swarm state was left unchanged")
-        self.velocities += np.where(self.alive[:, None], u, 0.0) * self.dt
-        self.positions += self.velocities * self.dt
-        self.time += self.dt
 
 
 @dataclass
@@ -88,7 +39,7 @@ class Trajectory:
         positions, velocities: ``(T, n, d)``.
         p_hat, v_hat: ``(T, n, d)`` virtual-centre estimates (None for laws without negotiation).
         herding: ``(T, n)`` bool role flags (None where the law has no roles).
-        metrics: name → ``(T,)`` series of :func:`herdsim.envs.metrics.snapshot`.
+        metrics: name → ``(T,)`` series of :func:`herdsim.envs.benchmark.metrics.snapshot`.
         info: free-form description (scenario, controller, parameters).
         alive: ``(T, n)`` bool, robots not yet failed (None for runs without faults). A failed robot's
             position stays where it failed, its velocity is 0, its p̂ / v̂ are NaN and its role False;
@@ -181,8 +132,8 @@ def study_config(
         ValueError: a start the core cannot take (3-D, moving, another kind of reference), or
             ``initialise=True`` with ``NegotiationParams.init_time = 0`` or for a law without negotiation.
     """
+    from herdsim.envs.benchmark.tasks import TerminationParams, TrackTask
     from herdsim.envs.swarm_env import SwarmEnvConfig
-    from herdsim.envs.tasks import TerminationParams, TrackTask
 
     if scenario.dim != 2:
         raise ValueError(f"simulate: scenario {scenario.name!r} is {scenario.dim}-D; the core's point masses are "
@@ -245,7 +196,7 @@ def simulate(
             within ``init_tolerance`` or ``init_time`` has passed; ``info["init_seconds"]`` says how long).
             ``ValueError`` with ``init_time = 0`` or for a law without negotiation.
         progress: called as ``progress(step, total_steps)`` after each step.
-        faults: failures, network and sensing faults (:mod:`herdsim.envs.faults`), as the core's robustness
+        faults: failures, network and sensing faults (:mod:`herdsim.envs.benchmark.faults`), as the core's robustness
             fields (:meth:`FaultConfig.env_fields`), drawn from ``faults.rng()``. A failed robot is frozen
             and leaves the graphs and the negotiation at the end of the first control step that ends at or
             after its failure time.

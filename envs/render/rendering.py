@@ -4,7 +4,7 @@ MuJoCo reads ``MUJOCO_GL`` once, when ``mujoco`` is first imported, so the OpenG
 before that import. :func:`ensure_gl_backend` does it without importing mujoco (this module imports mujoco
 only inside the functions that render); ``herdsim.envs`` calls it first thing::
 
-    from herdsim.envs.rendering import ensure_gl_backend
+    from herdsim.envs.render.rendering import ensure_gl_backend
     ensure_gl_backend()          # before anything imports mujoco
 
 A user-set ``MUJOCO_GL`` always wins. Otherwise EGL is tried first (the NVIDIA driver on a GPU, Mesa's

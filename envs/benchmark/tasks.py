@@ -32,7 +32,14 @@ import numpy as np
 
 from herdsim.controllers.base import Reference, ReferenceSample, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
-from herdsim.envs.scenarios import INFORMED_FRACTION, SCENARIOS, Delayed, StraightThenCircle, ToTarget, informed_mask
+from herdsim.envs.benchmark.scenarios import (
+    INFORMED_FRACTION,
+    SCENARIOS,
+    Delayed,
+    StraightThenCircle,
+    ToTarget,
+    informed_mask,
+)
 
 REWARD_TERMS = (
     "cohesion", "separation", "uniformity", "alignment", "effort", "connectivity", "altitude", "termination",

@@ -34,7 +34,7 @@ import numpy as np
 from herdsim.controllers.base import check_range
 
 if TYPE_CHECKING:  # MuJoCo is imported only where a swarm is built (the point-mass env never needs it)
-    from herdsim.envs.quadrotor import QuadrotorSwarm
+    from herdsim.envs.physics.quadrotor import QuadrotorSwarm
 
 
 def _vector(owner: str, name: str, value: object, low: float | None = None) -> tuple[float, float, float]:
@@ -221,7 +221,7 @@ def apply_vehicles(swarm: QuadrotorSwarm, sample: VehicleSample) -> None:
     Writes the masses and principal inertias of the swarm's own model copy and its rotor gains and lags
     (:meth:`QuadrotorSwarm.set_vehicle_parameters`); the flight stack keeps the nominal vehicle.
     """
-    from herdsim.envs.quadrotor import build_model
+    from herdsim.envs.physics.quadrotor import build_model
 
     nominal = build_model(swarm.n, swarm.config)
     ids = swarm.body_ids

@@ -28,7 +28,7 @@ reset restores state and never rebuilds. Drones collide with the floor only (nev
 
 ``step_attitude`` and ``step_rotor_thrusts`` enter the same physics step lower down (RL action types).
 
-**Faults and disturbances** (:mod:`herdsim.envs.disturbances` builds them): ``disable(mask)`` cuts the
+**Faults and disturbances** (:mod:`herdsim.envs.physics.disturbances` builds them): ``disable(mask)`` cuts the
 motors of some drones (their thrust decays with the motor lag and they fall); ``external_force`` ``(n, 3)``
 N is added to the world force of every drone each physics step (wind; None costs nothing);
 ``set_vehicle_parameters`` gives each drone its own mass, inertia, rotor thrust gains and motor time

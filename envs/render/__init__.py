@@ -1,0 +1,2 @@
+"""Offscreen rendering (headless GL backend selection, a swarm renderer over ``mujoco.Renderer``) and video
+files. Imports only ``herdsim.controllers``."""
