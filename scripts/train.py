@@ -1,5 +1,8 @@
 """``herdsim train``: parameter-shared PPO over all drones on the ``aggregate`` task (point-mass backend).
 
+``--algorithm`` picks what trains (:data:`ALGORITHMS`): ``ppo`` (this module, the default) or ``bc``
+(behaviour cloning of the shepherding scheme with DAgger, :mod:`herdsim.scripts.imitation`).
+
     herdsim train --seed 0 --max-minutes 42 --out results/train_ppo \
         --checkpoint assets/policies/ppo_aggregate.pt
     herdsim train --total-steps 4096 --sizes 4 --agents 8 --n-steps 128 --batch-size 256 --eval-seeds 2
@@ -108,32 +111,61 @@ class Args:
             SwarmEnvConfig(backend="pointmass", task="aggregate", n_drones=n, episode_seconds=self.episode_seconds)
 
 
+ALGORITHMS: dict[str, str] = {"ppo": "herdsim.scripts.train", "bc": "herdsim.scripts.imitation"}
+"""``--algorithm`` → the module that trains it: a frozen dataclass ``Args`` (each field a flag) and
+``train(args)``, whose result's ``meta`` is the checkpoint's metadata. Flags of the same name share one
+option (same type); a flag that is not a field of the chosen algorithm's ``Args`` is refused."""
+
+
+def settings_class(algorithm: str) -> type:
+    """The ``Args`` dataclass of ``algorithm`` (a key of :data:`ALGORITHMS`)."""
+    import importlib
+
+    return importlib.import_module(ALGORITHMS[algorithm]).Args
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    for f in fields(Args):
-        flag, default = "--" + f.name.replace("_", "-"), f.default
-        kind = {"sizes": int, "hidden": int, "eval_sizes": int}.get(f.name)
-        if kind is not None:
-            parser.add_argument(flag, type=kind, nargs="+", default=list(default), help=f.metadata["help"])
-        elif isinstance(default, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
-                                help=f.metadata["help"])
+    import typing
+
+    parser.add_argument("--algorithm", choices=tuple(ALGORITHMS), default="ppo",
+                        help="what to train: ppo (SB3 PPO shared over drones), bc (behaviour cloning of the "
+                             "shepherding scheme with DAgger) (default: %(default)s)")
+    options: dict[str, tuple[Any, str, list[str]]] = {}  # name -> (type hint, help, per-algorithm defaults)
+    for algorithm in ALGORITHMS:
+        cls = settings_class(algorithm)
+        hints = typing.get_type_hints(cls)
+        for f in fields(cls):
+            hint, text, defaults = options.setdefault(f.name, (hints[f.name], f.metadata["help"], []))
+            defaults.append(f"{algorithm}: {f.default}")
+    for name, (hint, text, defaults) in options.items():
+        flag, help_text = "--" + name.replace("_", "-"), f"{text} (default {'; '.join(defaults)})"
+        kind = next((t for t in typing.get_args(hint) if t is not type(None)), hint)  # X | None -> X
+        if typing.get_origin(hint) is tuple:
+            parser.add_argument(flag, type=typing.get_args(hint)[0], nargs="+", default=None, help=help_text)
+        elif hint is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help_text)
         else:
-            optional_float = f.name in ("alive_bonus", "max_minutes")
-            kind = float if optional_float else (str if default is None else type(default))
-            parser.add_argument(flag, type=kind, default=default,
-                                help=f"{f.metadata['help']} (default: %(default)s)")
+            parser.add_argument(flag, type=kind, default=None, help=help_text)
 
 
 def run(args: argparse.Namespace) -> int:
-    values = {f.name: getattr(args, f.name) for f in fields(Args)}
-    values.update({name: tuple(values[name]) for name in ("sizes", "hidden", "eval_sizes")})
-    from herdsim.envs.io import user_input
+    import importlib
 
+    from herdsim.envs.io import UserInputError, user_input
+
+    settings = settings_class(args.algorithm)
+    names = {f.name for f in fields(settings)}
+    given = {k: v for k, v in vars(args).items() if v is not None and k in
+             {f.name for a in ALGORITHMS for f in fields(settings_class(a))}}
+    foreign = sorted(set(given) - names)
+    if foreign:
+        raise UserInputError(f"--{foreign[0].replace('_', '-')} is not a setting of --algorithm {args.algorithm}")
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in given.items()}
     with user_input():  # a bad flag value: one line; a ValueError of the training itself keeps its traceback
-        settings = Args(**values)
-    meta = train(settings).meta
-    print(json.dumps({k: meta[k] for k in ("checkpoint", "agent_steps", "wall_s", "evaluation") if k in meta},
-                     indent=2))
+        chosen = settings(**values)
+    meta = importlib.import_module(ALGORITHMS[args.algorithm]).train(chosen).meta
+    print(json.dumps({k: meta[k] for k in ("checkpoint", "agent_steps", "wall_s", "evaluation", "final")
+                      if k in meta}, indent=2))
     return 0
 
 
