@@ -1,7 +1,8 @@
 """``herdsim train``: parameter-shared PPO over all drones on the ``aggregate`` task (point-mass backend).
 
-``--algorithm`` picks what trains (:data:`ALGORITHMS`): ``ppo`` (this module, the default) or ``bc``
-(behaviour cloning of the shepherding scheme with DAgger, :mod:`herdsim.scripts.imitation`).
+``--algorithm`` picks what trains (:data:`ALGORITHMS`): ``ppo`` (this module, the default), ``bc``
+(behaviour cloning of the shepherding scheme with DAgger, :mod:`herdsim.scripts.imitation`), or
+``mappo``, ``ippo``, ``masac`` (BenchMARL on the native TorchRL env, :mod:`herdsim.scripts.marl`).
 
     herdsim train --seed 0 --max-minutes 42 --out results/train_ppo \
         --checkpoint assets/policies/ppo_aggregate.pt
@@ -111,17 +112,26 @@ class Args:
             SwarmEnvConfig(backend="pointmass", task="aggregate", n_drones=n, episode_seconds=self.episode_seconds)
 
 
-ALGORITHMS: dict[str, str] = {"ppo": "herdsim.scripts.train", "bc": "herdsim.scripts.imitation"}
-"""``--algorithm`` → the module that trains it: a frozen dataclass ``Args`` (each field a flag) and
-``train(args)``, whose result's ``meta`` is the checkpoint's metadata. Flags of the same name share one
-option (same type); a flag that is not a field of the chosen algorithm's ``Args`` is refused."""
+ALGORITHMS: dict[str, str] = {"ppo": "herdsim.scripts.train", "bc": "herdsim.scripts.imitation",
+                              "mappo": "herdsim.scripts.marl:MappoArgs", "ippo": "herdsim.scripts.marl:IppoArgs",
+                              "masac": "herdsim.scripts.marl:MasacArgs"}
+"""``--algorithm`` → the module that trains it (``module`` or ``module:ArgsClass``): a frozen dataclass
+``Args`` (or the named one; each field a flag) and ``train(args)``, whose result's ``meta`` is the
+checkpoint's metadata. Flags of the same name share one option (same type); a flag that is not a field of
+the chosen algorithm's ``Args`` is refused. ``mappo``, ``ippo``, ``masac``: BenchMARL
+(:mod:`herdsim.scripts.marl`)."""
 
 
 def settings_class(algorithm: str) -> type:
     """The ``Args`` dataclass of ``algorithm`` (a key of :data:`ALGORITHMS`)."""
+    return getattr(training_module(algorithm), ALGORITHMS[algorithm].partition(":")[2] or "Args")
+
+
+def training_module(algorithm: str):
+    """The module whose ``train`` trains ``algorithm`` (a key of :data:`ALGORITHMS`)."""
     import importlib
 
-    return importlib.import_module(ALGORITHMS[algorithm]).Args
+    return importlib.import_module(ALGORITHMS[algorithm].partition(":")[0])
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -129,7 +139,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--algorithm", choices=tuple(ALGORITHMS), default="ppo",
                         help="what to train: ppo (SB3 PPO shared over drones), bc (behaviour cloning of the "
-                             "shepherding scheme with DAgger) (default: %(default)s)")
+                             "shepherding scheme with DAgger), mappo, ippo, masac (BenchMARL) "
+                             "(default: %(default)s)")
     options: dict[str, tuple[Any, str, list[str]]] = {}  # name -> (type hint, help, per-algorithm defaults)
     for algorithm in ALGORITHMS:
         cls = settings_class(algorithm)
@@ -149,8 +160,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import importlib
-
     from herdsim.envs.io import UserInputError, user_input
 
     settings = settings_class(args.algorithm)
@@ -163,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in given.items()}
     with user_input():  # a bad flag value: one line; a ValueError of the training itself keeps its traceback
         chosen = settings(**values)
-    meta = importlib.import_module(ALGORITHMS[args.algorithm]).train(chosen).meta
+    meta = training_module(args.algorithm).train(chosen).meta
     print(json.dumps({k: meta[k] for k in ("checkpoint", "agent_steps", "wall_s", "evaluation", "final")
                       if k in meta}, indent=2))
     return 0
