@@ -14,6 +14,7 @@ import numpy as np
 
 from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView, scripted_policy
 from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark.score import episode_cost
 from herdsim.envs.core import SingleWorldCore
 from herdsim.scripts.bench.grid import (
     DEFAULT_SCENARIO,
@@ -67,7 +68,7 @@ def make_policy(name: str, core: SingleWorldCore, seed: int) -> Policy:
 
 
 def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | None = None,
-             video_fps: float = 25.0) -> dict[str, Any]:
+             video_fps: float = 25.0, policy: Policy | None = None) -> dict[str, Any]:
     """Run one episode and summarise it as a flat row (keys :data:`ROW_FIELDS`).
 
     Results (NaN where undefined):
@@ -75,6 +76,9 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
     - ``return``: the episode's reward summed over steps, per drone (team mean; lost drones add 0).
     - ``m1``, ``m2``, ``m3``, ``components``, ``void``, ``min_distance``, ``negotiation_pos_error``: the
       :func:`herdsim.envs.benchmark.metrics.snapshot` of the live drones at the end (horizontal, swarm units).
+    - ``m2_mean``, ``m1_mean``: the means of M2 and M1 over the metric samples (every ``options.sample_seconds``
+      and at the end): how fast and how far the swarm compacts and evens out; ``separation_mean``: the mean
+      over the samples and the live drones of the reward's separation penalty clip((d_safe − d_i)/d_safe, 0, 1).
     - ``min_distance_episode``: the smallest horizontal distance between two live drones at any step.
     - ``collisions``: drones lost to collisions; ``failed``: drones lost to their scheduled failure;
       ``lost``: drones lost to any cause (failures included); ``alive``: left.
@@ -84,18 +88,24 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
     - ``tracking_error``: ‖centroid − p_ref‖ at the end (tasks with a reference); ``_mean``: its mean
       over the samples.
     - ``steps``, ``sim_seconds``, ``wall_s``: control steps, simulated and wall-clock seconds.
+    - ``cost``: the episode cost C of :mod:`herdsim.envs.benchmark.score` (NaN for tasks without a score);
+      ``idle_cost``, ``shepherding_cost`` and ``score`` are NaN here: :func:`~herdsim.scripts.bench.scoring.
+      attach_scores` fills them from the cell's reference episodes.
 
     Args:
         cell: what to run.
         options: the grid's shared settings.
         video: write an mp4 of the episode here (None: no rendering).
         video_fps: frames per simulated second of the video.
+        policy: run this policy object instead of the one ``cell.policy`` names (which then only labels the
+            row): a policy that is not registered by name, e.g. one being trained, on the harness's own
+            episode loop.
     """
     start = time.perf_counter()
     core = SingleWorldCore(cell.config(options))
     try:
         obs, _ = core.reset(np.random.default_rng(cell.seed))
-        policy = make_policy(cell.policy, core, cell.seed)
+        policy = make_policy(cell.policy, core, cell.seed) if policy is None else policy
         policy.reset(core.view(measured=True))  # with sensing noise, state-based laws see measured states
         sample_every = max(1, round(options.sample_seconds * options.control_rate_hz))
         frame_every = max(1, round(options.control_rate_hz / video_fps))
@@ -127,7 +137,7 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
         final = core.metrics() if core.alive.sum() >= 2 else {}
     finally:
         core.close()
-    times, m2, track = (np.array(column, dtype=float) for column in zip(*samples, strict=True))
+    times, m2, track, m1, separation = (np.array(column, dtype=float) for column in zip(*samples, strict=True))
     components = final.get("components", math.nan)
     row: dict[str, Any] = {"key": cell.key, **asdict(cell), "scenario": cell.scenario or DEFAULT_SCENARIO}
     row.update({name: float(final.get(name, math.nan)) for name in
@@ -138,9 +148,13 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
          "fragmented": int(components > 1.0), "steps": core.steps, "sim_seconds": core.time,
          "settle_time": metrics.settle_time(times, m2, options.settle_tolerance) if np.isfinite(m2).all()
          else math.nan,
+         **{name: float(x.mean()) if np.isfinite(x).all() else math.nan
+            for name, x in (("m2_mean", m2), ("m1_mean", m1), ("separation_mean", separation))},
          "tracking_error": float(track[-1]),
          "tracking_error_mean": float(track.mean()) if np.isfinite(track).all() else math.nan,
          "wall_s": time.perf_counter() - start})
+    row["cost"] = episode_cost(row)
+    row.update(idle_cost=math.nan, shepherding_cost=math.nan, score=math.nan)  # the grid's references fill them
     return {name: row[name] for name in ROW_FIELDS}
 
 
@@ -159,14 +173,18 @@ def _closest(positions: np.ndarray, alive: np.ndarray) -> float:
     return metrics.min_pairwise_distance(live) if live.shape[0] >= 2 else math.inf
 
 
-def _sample(core: SingleWorldCore) -> tuple[float, float, float]:
-    """``(time, M2, tracking error)`` of the live drones now (NaN where undefined)."""
+def _sample(core: SingleWorldCore) -> tuple[float, float, float, float, float]:
+    """``(time, M2, tracking error, M1, separation penalty)`` of the live drones now (NaN where undefined; the
+    separation penalty is the drones' mean of clip((d_safe − d_i)/d_safe, 0, 1), d_i the nearest distance)."""
     view = core.view()
     live = view.positions[view.alive]
     if live.shape[0] < 2:
-        return core.time, math.nan, math.nan
+        return core.time, math.nan, math.nan, math.nan, math.nan
     m2 = metrics.swarm_radius_m2(live)
+    nearest = metrics.nearest_neighbour_distances(live)
+    d_safe = core.config.rewards.safe_distance
+    separation = float(np.clip((d_safe - nearest) / d_safe, 0.0, 1.0).mean())
     error = math.nan
     if view.reference is not None:
         error = float(np.linalg.norm(live.mean(axis=0) - np.asarray(view.reference(view.time).position)))
-    return core.time, m2, error
+    return core.time, m2, error, metrics.uniformity_from_distances(nearest).m1, separation

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import itertools
 import os
 import signal
 import sys
@@ -21,6 +22,7 @@ import numpy as np
 from herdsim.envs.io import MissingDependencyError, UserInputError
 from herdsim.scripts.bench.episode import run_cell
 from herdsim.scripts.bench.grid import HOLD_AFTER_ENV, Cell, EpisodeOptions, Grid
+from herdsim.scripts.bench.scoring import REFERENCE_FILE, ReferenceCache
 from herdsim.scripts.bench.store import ResultStore
 
 
@@ -66,7 +68,14 @@ def run_grid(
     ray_address: str | None = None, force: bool = False, progress: bool = True,
     meta: Mapping[str, Any] | None = None, on_row: Callable[[dict[str, Any]], None] | None = None,
 ) -> GridReport:
-    """Run every cell of ``grid`` not yet stored in ``out`` and store each row as it arrives.
+    """Run every cell of ``grid`` not yet stored in ``out`` and store each row, scored, as it arrives.
+
+    First the reference cells of the pending cells (``idle`` and shepherding on the same task, scenario,
+    size, seed, backend and robustness values; :mod:`herdsim.scripts.bench.scoring`) that neither
+    ``results.csv`` nor ``references.csv`` holds run, once each; those that are grid cells are then stored
+    as such, not run again, the others kept in ``references.csv``. Every row gets its ``idle_cost``,
+    ``shepherding_cost`` and ``score``; stored rows are scored again on read (rows from before the score
+    existed have no cost and keep a NaN score).
 
     Args:
         grid: the grid.
@@ -95,14 +104,29 @@ def run_grid(
     hold_after = _hold_after()
     cells = grid.cells()
     with ResultStore(out, grid, meta, force=force) as store:
+        if force:
+            (store.folder / REFERENCE_FILE).unlink(missing_ok=True)
+        references = ReferenceCache(store.folder / REFERENCE_FILE, grid.options)
+        references.update(store.rows)
         done = store.done
         pending = [cell for cell in cells if cell.key not in done]
+        in_grid = {cell.key for cell in pending}
         ran: list[str] = []
         try:
+            missing = references.missing(pending)
+            with tqdm(total=len(missing), desc="references", unit="cell", disable=not progress or not missing,
+                      dynamic_ncols=True) as bar, contextlib.closing(
+                          execute(missing, grid.options, workers=workers, ray=ray, ray_address=ray_address)) as rows:
+                for row in rows:  # grid cells among them are stored below (without running again)
+                    references.add(row, keep=row["key"] not in in_grid)
+                    bar.update()
+            reused = [references.rows[cell.key] for cell in pending if cell.key in references.rows]
+            to_run = [cell for cell in pending if cell.key not in references.rows]
             with tqdm(total=len(cells), initial=len(cells) - len(pending), desc="bench", unit="cell",
                       disable=not progress, dynamic_ncols=True) as bar, contextlib.closing(
-                          execute(pending, grid.options, workers=workers, ray=ray, ray_address=ray_address)) as rows:
-                for row in rows:
+                          execute(to_run, grid.options, workers=workers, ray=ray, ray_address=ray_address)) as rows:
+                for row in itertools.chain(reused, rows):
+                    row = references.attach(row)
                     store.append(row)
                     ran.append(row["key"])
                     bar.update()
@@ -114,7 +138,7 @@ def run_grid(
         except KeyboardInterrupt as err:
             raise BenchInterrupted(getattr(err, "signum", signal.SIGINT), kept=len(store.rows)) from None
         wanted = {cell.key for cell in cells}
-        rows = [row for row in store.rows if row["key"] in wanted]
+        rows = [references.attach(row) for row in store.rows if row["key"] in wanted]  # stored rows too
     return GridReport(rows, ran, [cell.key for cell in cells if cell.key in done])
 
 

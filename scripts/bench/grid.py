@@ -23,7 +23,10 @@ from herdsim.envs.io import MissingDependencyError
 from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig
 from herdsim.envs.swarm_env import BACKENDS, SwarmEnvConfig
 
-BASE_POLICIES = (*SCRIPTED_POLICIES, "random", "idle", "ppo")
+SHIPPED_POLICIES = ("ppo", "bc")
+"""Learned policies shipped as checkpoints (the keys of ``herdsim.controllers.learned.SHIPPED``; torch needed)."""
+
+BASE_POLICIES = (*SCRIPTED_POLICIES, "random", "idle", *SHIPPED_POLICIES)
 """Policy names :func:`make_policy` knows; ``learned:<path>`` loads any actor checkpoint."""
 
 LEARNED_PREFIX = "learned:"
@@ -69,7 +72,8 @@ KEY_FIELDS = ("policy", "task", "scenario", "n", "seed", "backend", *SWEEP_NAMES
 RESULT_FIELDS = (
     "return", "m1", "m2", "m3", "components", "void", "min_distance", "min_distance_episode", "collisions",
     "lost", "failed", "alive", "success", "fragmented", "settle_time", "tracking_error", "tracking_error_mean",
-    "negotiation_pos_error", "steps", "sim_seconds", "wall_s",
+    "negotiation_pos_error", "steps", "sim_seconds", "wall_s", "m2_mean", "m1_mean", "separation_mean", "cost",
+    "idle_cost", "shepherding_cost", "score",
 )
 """Per-cell results, in column order (see :func:`run_cell` for their meaning)."""
 
@@ -77,8 +81,12 @@ ROW_FIELDS = ("key", *KEY_FIELDS, *RESULT_FIELDS)
 """Columns of ``results.csv``."""
 
 LEGACY_DEFAULTS: dict[str, Any] = {"delay": 0.0, "bandwidth": 0.0, "noise": 0.0, "failure": 0.0, "blind": 0.0,
-                                   "gust": 0.0, "spread": 0.0, "failed": 0}
-"""Columns added after the first format, with the value every older row had (used to upgrade old files)."""
+                                   "gust": 0.0, "spread": 0.0, "failed": 0, "m2_mean": math.nan, "m1_mean": math.nan,
+                                   "separation_mean": math.nan, "cost": math.nan,
+                                   "idle_cost": math.nan, "shepherding_cost": math.nan, "score": math.nan}
+"""Columns added after the first format, with the value every older row had (used to upgrade old files). Rows
+from before the normalised score read with NaN ``m2_mean`` and score columns: their episodes did not record
+the episode means the cost needs (rerun them with ``--force`` to score them)."""
 
 FORMAT = "herdsim-bench/2"
 
@@ -425,11 +433,11 @@ def check_policy_name(name: str) -> None:
     if name not in BASE_POLICIES:
         raise ValueError(f"unknown policy {name!r}: choose one of {', '.join(BASE_POLICIES)} "
                          f"or {LEARNED_PREFIX}<checkpoint.pt>")
-    if name == "ppo":
+    if name in SHIPPED_POLICIES:
         path = _learned(name).shipped_path(name)
         if not path.is_file():
-            raise FileNotFoundError(f"policy 'ppo': the shipped checkpoint {path} is missing; train one with "
-                                    "herdsim train, or use learned:<checkpoint.pt>")
+            raise FileNotFoundError(f"policy {name!r}: the shipped checkpoint {path} is missing; train one with "
+                                    f"herdsim train --algorithm {name}, or use learned:<checkpoint.pt>")
 
 
 def _learned(name: str):
