@@ -1,0 +1,102 @@
+"""BenchMARL on herdsim (issue 12, item 2): the task through BenchMARL's extension path, and a smoke training run
+of MAPPO, IPPO and MASAC (a few thousand agent-steps on point-mass ``aggregate``, n = 4): finite losses, a
+weights-only checkpoint that reloads and gives BenchMARL's own deterministic actions, and the harness
+evaluating it."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("benchmarl")
+
+from herdsim.controllers.learned import load_policy  # noqa: E402
+from herdsim.envs.torch_env import GROUP  # noqa: E402
+from herdsim.scripts import marl, marl_task  # noqa: E402
+
+N, WORLDS, STEPS = 4, 4, 4000
+ARGS = {"mappo": marl.MappoArgs, "ippo": marl.IppoArgs, "masac": marl.MasacArgs}
+
+
+def test_tasks_are_benchmarl_tasks_over_the_native_env():
+    assert {t.name.lower() for t in marl_task.HerdTask} == set(marl.TASKS)
+    task = marl_task.HerdTask.AGGREGATE.get_task()
+    task.config["env"].update(n_drones=N, episode_seconds=4.0)
+    env = task.get_env_fun(num_envs=3, continuous_actions=True, seed=0, device="cpu")()
+    assert task.supports_continuous_actions() and not task.supports_discrete_actions()
+    assert task.group_map(env) == {GROUP: [f"drone_{i}" for i in range(N)]}
+    assert task.max_steps(env) == 200  # 4 s at 50 Hz
+    assert task.observation_spec(env)[GROUP, "observation"].shape == (N, 41)
+    assert task.action_spec(env)[GROUP, "action"].shape == (N, 2)
+    assert task.state_spec(env)["state"].shape == (env.core.state_size,)
+
+
+def test_normaliser_whitens_the_calibration_observations():
+    stats = marl_task.observation_statistics({"n_drones": N, "episode_seconds": 4.0}, worlds=4, steps=50, seed=0)
+    mean, std = stats["observation"]
+    assert mean.shape == std.shape == (41,)
+    assert bool((std > 0).all())
+    assert float(std.max()) > 1.0  # positions in metres spread wider than one unit
+
+
+@pytest.fixture(scope="module", params=sorted(ARGS))
+def trained(request, tmp_path_factory):
+    out = tmp_path_factory.mktemp(request.param)
+    args = ARGS[request.param](n_drones=N, worlds=WORLDS, episode_seconds=4.0, total_steps=STEPS, eval_seeds=1,
+                               eval_sizes=(N,), eval_seconds=2.0, out=str(out))
+    return request.param, marl.train(args)
+
+
+def test_smoke_training_has_finite_losses(trained):
+    name, result = trained
+    with open(Path(result.meta["checkpoint"]).parent / "progress.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) >= 2  # at least two training iterations
+    assert int(rows[-1]["agent_steps"]) == result.meta["agent_steps"] >= STEPS
+    expected = {"loss_objective", "loss_critic"} if name in ("mappo", "ippo") else {"loss_actor", "loss_qvalue"}
+    for row in rows:
+        losses = json.loads(row["losses"])
+        assert expected <= set(losses)
+        assert all(math.isfinite(v) for v in losses.values())
+        assert math.isfinite(float(row["reward_per_step"]))
+
+
+def test_checkpoint_reproduces_benchmarl_deterministic_actions(trained):
+    _, result = trained
+    env = marl_task.HerdTorchRLEnv(n_worlds=2, n_drones=N, episode_seconds=4.0)
+    env.set_seed(7)
+    obs = env.rollout(30, break_when_any_done=False)[GROUP, "observation"]  # (2, 30, N, 41), random actions
+    expected = marl_task.deterministic_actions(result.experiment, obs)
+    policy = load_policy(result.meta["checkpoint"])
+    got = policy(obs.reshape(-1, 41).numpy()).reshape(expected.shape)
+    np.testing.assert_allclose(got, expected.numpy(), rtol=1e-5, atol=1e-5)
+    assert float(np.abs(got).max()) > 1e-3  # a real (non-zero) action, not an empty export
+    again = load_policy(result.meta["checkpoint"])(obs.reshape(-1, 41).numpy())
+    np.testing.assert_array_equal(again.reshape(expected.shape), got)
+
+
+def test_harness_evaluates_the_checkpoint(trained):
+    _, result = trained
+    board = {row["policy"]: row for row in result.meta["evaluation"]}
+    learned = next(row for name, row in board.items() if name not in ("shepherding", "idle"))
+    assert {"shepherding", "idle"} <= set(board)
+    assert learned["n"] == N and learned["seeds"] == 1
+    assert math.isfinite(learned["m2"]) and learned["m2"] > 0
+
+
+def test_cli_refuses_a_flag_of_another_algorithm():
+    import argparse
+
+    from herdsim.envs.io import UserInputError
+    from herdsim.scripts import train
+
+    parser = argparse.ArgumentParser()
+    train.add_arguments(parser)
+    with pytest.raises(UserInputError, match="--agents is not a setting of --algorithm mappo"):
+        train.run(parser.parse_args(["--algorithm", "mappo", "--agents", "8"]))
