@@ -273,6 +273,9 @@ class Progress(Callback):
         with open(path, "w", newline="") as fh:
             csv.writer(fh).writerow(self.FIELDS)
 
+    def on_setup(self) -> None:
+        self.start = time.perf_counter()  # wall time counts from the end of BenchMARL's set-up
+
     def on_batch_collected(self, batch: TensorDictBase) -> None:
         self._flush()
         self._agent_steps += batch.numel() * self.n
