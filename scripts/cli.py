@@ -3,7 +3,7 @@
     herdsim fly      a MuJoCo quadrotor swarm flight with metrics, plots and video (the main job)
     herdsim repro    the paper's numerical study (Figs. 3 and 4) on point-mass robots
     herdsim bench    policies x tasks x scenarios x sizes x seeds x backends, resumable, with a leaderboard
-    herdsim train    the learned baseline (parameter-shared PPO)
+    herdsim train    the learned baselines (parameter-shared PPO; bc: imitation of the shepherding scheme)
     herdsim perf     benchmarks that print tables (pointmass, flight, env)
     herdsim list     registered scenarios, controllers and tasks
 
@@ -30,7 +30,7 @@ COMMANDS = {
     "fly": ("herdsim.scripts.fly", "fly a MuJoCo quadrotor swarm (the paper's flight study, Fig. 5)"),
     "repro": ("herdsim.scripts.repro", "reproduce the paper's numerical study (Figs. 3-4) on point masses"),
     "bench": ("herdsim.scripts.bench.cli", "compare policies on a grid of tasks, sizes, seeds and backends"),
-    "train": ("herdsim.scripts.train", "train the parameter-shared PPO baseline on the aggregate task"),
+    "train": ("herdsim.scripts.train", "train a learned baseline on the aggregate task (--algorithm ppo, bc)"),
     "perf": ("herdsim.scripts.perf", "speed benchmarks, printed as Markdown tables"),
     "list": ("herdsim.scripts.listing", "list registered scenarios, controllers and tasks"),
 }

@@ -220,7 +220,7 @@ def fit(actor, optimiser, obs: np.ndarray, act: np.ndarray, updates: int, batch_
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
-        losses.append(float(loss))
+        losses.append(loss.item())
     actor.eval()
     return float(np.mean(losses[-max(1, updates // 10):]))
 
