@@ -220,8 +220,8 @@ def evaluate(checkpoint: Path, task: str, sizes: tuple[int, ...], seeds: int, ou
     report = run_grid(grid, out, workers=1, progress=False, force=True)
     board = leaderboard(report.rows, grid)
     write_text(out / "leaderboard.md", leaderboard_markdown(board))
-    keep = ("policy", "n", "seeds", "score", "score_ci", "success", "fragmented", "collisions", "m1", "m2",
-            "m2_ci", "return")
+    keep = ("policy", "n", "seeds", "score", "score_ci", "success", "success_count", "fragmented", "collisions",
+            "m1", "m1_ci", "m2", "m2_ci", "return")
     return [{k: e[k] for k in keep if k in e} for e in board]
 
 
