@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from herdsim.controllers.graph_kernels import dense_world_edges
+
 TWO_PI = 2.0 * np.pi
 
 
@@ -80,9 +82,9 @@ def segment_sum(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
 
 
 DENSE_MAX = 64
-"""Swarms up to this size find their metric pairs from the dense ``n × n`` distance table, which is faster
-than building a tree there (measured crossover: about 64 robots); larger ones use a ``cKDTree`` (O(n·k)).
-Both give the same edges in the same order."""
+"""Swarms up to this size find their metric pairs from the dense ``n × n`` distance table (the compiled
+:func:`~herdsim.controllers.graph_kernels.dense_world_edges`), which is faster than building a tree there;
+larger ones use a ``cKDTree`` (O(n·k)). Both give the same edges in the same order."""
 
 
 def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
@@ -97,6 +99,9 @@ def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
     """
     positions = np.asarray(positions, dtype=float)
     n = positions.shape[0]
+    if n <= DENSE_MAX:
+        world = np.ascontiguousarray(positions)[None]
+        return NeighbourGraph(n, *dense_world_edges(world, np.ones((1, n), dtype=bool), float(radius)))
     i, j = _candidate_pairs(positions, radius)
     offset = np.take(positions, j, axis=0) - np.take(positions, i, axis=0)
     distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
@@ -107,18 +112,9 @@ def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
 
 
 def _candidate_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(i, j)`` int64 directed pairs with ``‖p_j − p_i‖ ≤ radius`` (a superset of eq. 2's strict
-    neighbours), ``i ≠ j``, sorted by ``i`` then ``j``."""
+    """``(i, j)`` int64 directed pairs of a large swarm with ``‖p_j − p_i‖ ≤ radius`` (a superset of eq. 2's
+    strict neighbours), ``i ≠ j``, sorted by ``i`` then ``j``, from a ``cKDTree``."""
     n = positions.shape[0]
-    if n <= DENSE_MAX:
-        squared = np.zeros((n, n))
-        for x in positions.T:  # one coordinate at a time: faster than an (n, n, d) broadcast
-            delta = x[None, :] - x[:, None]
-            squared += delta * delta
-        close = squared <= radius * radius * (1.0 + 1e-12)
-        np.fill_diagonal(close, False)
-        i, j = np.nonzero(close)
-        return i.astype(np.int64, copy=False), j.astype(np.int64, copy=False)
     pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray").reshape(-1, 2).astype(np.int64)
     i = np.concatenate((pairs[:, 0], pairs[:, 1]))
     j = np.concatenate((pairs[:, 1], pairs[:, 0]))
@@ -155,22 +151,8 @@ def world_metric_graph(positions: np.ndarray, alive: np.ndarray, radius: float) 
             return _empty_graph(worlds * n, positions.shape[-1])
         i, j, offset, distance, azimuth = (np.concatenate(x) for x in zip(*parts, strict=True))
         return NeighbourGraph(worlds * n, i, j, offset, distance, azimuth)
-    squared = np.zeros((worlds, n, n))
-    for x in np.moveaxis(positions, -1, 0):  # one coordinate at a time, as _candidate_pairs
-        delta = x[:, None, :] - x[:, :, None]
-        squared += delta * delta
-    close = squared <= radius * radius * (1.0 + 1e-12)
-    close &= alive[:, :, None] & alive[:, None, :]
-    close[:, np.arange(n), np.arange(n)] = False
-    w, i, j = np.nonzero(close)
-    i, j = w * n + i, w * n + j
-    flat = positions.reshape(worlds * n, -1)
-    offset = np.take(flat, j, axis=0) - np.take(flat, i, axis=0)
-    distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
-    if distance.size and distance.max() >= radius:
-        keep = distance < radius
-        i, j, offset, distance = i[keep], j[keep], offset[keep], distance[keep]
-    return NeighbourGraph(worlds * n, i, j, offset, distance, np.arctan2(offset[:, 1], offset[:, 0]))
+    edges = dense_world_edges(np.ascontiguousarray(positions), np.ascontiguousarray(alive, dtype=bool), float(radius))
+    return NeighbourGraph(worlds * n, *edges)
 
 
 def _empty_graph(n: int, d: int) -> NeighbourGraph:

@@ -1,0 +1,57 @@
+"""The compiled dense metric graph equals the numpy formulation it replaced (tests/oracles/graph_numpy.py),
+edge for edge, on random batches of worlds with dead robots and pairs exactly at the sensing range."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from oracles import graph_numpy as oracle
+
+from herdsim.controllers.graph import metric_graph, world_metric_graph
+from herdsim.controllers.graph_kernels import dense_world_edges
+
+R_S = 8.4
+
+
+def _batch(seed: int, worlds: int, n: int, d: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(-15.0, 15.0, size=(worlds, n, d))
+    positions[:, 1] = positions[:, 0] + R_S * np.eye(d)[0]  # robot 1 exactly r_s from robot 0: not a neighbour
+    positions[:, 2] = positions[:, 0] + (R_S - 1e-9) * np.eye(d)[1]  # just inside: a neighbour
+    alive = rng.random((worlds, n)) > 0.2
+    alive[:, :3] = True
+    return positions, alive
+
+
+@pytest.mark.parametrize(("worlds", "n", "d"), [(1, 3, 2), (1, 50, 3), (7, 20, 2), (4, 64, 3)])
+@pytest.mark.parametrize("seed", range(4))
+def test_kernel_equals_numpy_oracle(seed, worlds, n, d):
+    positions, alive = _batch(seed, worlds, n, d)
+    got = dense_world_edges(positions, alive, R_S)
+    want = oracle.dense_world_edges(positions, alive, R_S)
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    for g, w in zip(got[2:], want[2:], strict=True):
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-12)
+    assert got[0].size > 0
+
+
+def test_pairs_at_the_range_are_strictly_out_and_dead_robots_have_no_edges():
+    positions, alive = _batch(0, 3, 30, 3)
+    alive[1, 5] = False
+    g = world_metric_graph(positions, alive, R_S)
+    nodes = np.array([0, 1, 2]) + 30 * np.arange(3)[:, None]  # robots 0, 1, 2 of every world
+    for w0, w1, w2 in nodes:
+        assert not np.any((g.i == w0) & (g.j == w1)), "a pair exactly r_s apart is not a neighbour (eq. 2 is strict)"
+        assert np.any((g.i == w0) & (g.j == w2))
+    assert not np.any((g.i == 35) | (g.j == 35)), "dead robot 5 of world 1 has an edge"
+    assert np.all(g.i // 30 == g.j // 30), "an edge joins two worlds"
+    assert np.all(np.diff(g.i * 90 + g.j) > 0), "edges are not sorted by receiving node, then neighbour"
+
+
+def test_single_world_graph_is_the_batch_of_one():
+    positions, _ = _batch(3, 1, 40, 2)
+    single = metric_graph(positions[0], R_S)
+    batch = world_metric_graph(positions, np.ones((1, 40), dtype=bool), R_S)
+    for name in ("i", "j", "offset", "distance", "azimuth"):
+        np.testing.assert_array_equal(getattr(single, name), getattr(batch, name))
