@@ -78,7 +78,10 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
 
     **Reward**: the sum of the named terms of :mod:`herdsim.envs.benchmark.tasks` — cohesion, separation,
     uniformity, alignment, effort, connectivity (team), altitude, termination — each reported in
-    ``infos[agent]["reward_terms"]``; every term is a weight (``rewards``) times a value in [−1, 0].
+    ``infos[agent]["reward_terms"]``; every term is a weight (``rewards``) times a dimensionless value in [−1, 0]
+    with its scale in that module's docstring (cohesion: the distance to the target centre over twice the compact
+    radius, pulling until the swarm is packed; separation and uniformity: over d_safe). Its optimum is that of the
+    normalised score of :mod:`herdsim.envs.benchmark.score` (0 = idle, 1 = the shepherding scheme).
 
     **Tasks** (``task``): ``aggregate`` (one integrated, uniform, stable swarm), ``track`` (follow a
     straight-then-circle reference known to 1/5 of the drones), ``mission`` (MuJoCo: take-off and climb
@@ -103,7 +106,9 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
     ±inf by the bound instead, with one warning. ``render()`` returns an RGB array with ``render_mode="rgb_array"``
     (MuJoCo: the renderer of ``herdsim fly``; point mass: a top-down image).
 
-    **Version history**: v0 — first release.
+    **Version history**: v0 — first release; the cohesion term lost its dead zone inside the compact radius and
+    uniformity is measured over d_safe instead of the mean spacing (issue 12: standing still had scored close to
+    aggregating).
     """
 
     metadata: ClassVar[dict] = {"name": "herdsim_swarm_v0", "render_modes": ["rgb_array"],

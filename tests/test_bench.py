@@ -55,7 +55,8 @@ def test_two_policy_two_seed_grid_matches_direct_runs(tmp_path):
             assert entry[f"{name}_ci"] == pytest.approx(12.7062 * abs(values[0] - values[1]) / 2, rel=1e-4)
         assert entry["success_count"] == sum(d["components"] == 1.0 for d in direct)
     table = leaderboard_markdown(board)
-    assert "| shepherding | aggregate | pointmass | default | 8 | 2 | 2/2 |" in table
+    # the normalised score first: the scheme is its own reference, 1 on every seed
+    assert "| shepherding | aggregate | pointmass | default | 8 | 2 | 1.0 ± 0.0 | 2/2 |" in table
     assert table.count("\n") == 4  # header, rule, two rows
     with open(tmp_path / "results.csv", newline="") as fh:
         stored = list(csv.DictReader(fh))

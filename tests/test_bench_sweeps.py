@@ -55,11 +55,11 @@ def test_sweep_grid_rows_degrade_resume_and_plot(tmp_path):
         assert row["failed"] == (2 if failure else 0) and row["alive"] == 8 - row["failed"]
         assert row["lost"] == row["failed"]  # nobody crashed or collided: the failures only
         assert row["success"] == 1 and row["components"] == 1.0  # the survivors hold together
-        # every axis changes the episode, each its own way (measured: ideal -40.08 per drone; the delay alone
-        # -40.15, the noise alone -40.31, both -40.92; with 2 of 8 drones failing half-way -36.4 to -37.1,
+        # every axis changes the episode, each its own way (measured: ideal -90.63 per drone; the delay alone
+        # -90.71, the noise alone -91.35, both -91.47; with 2 of 8 drones failing half-way -79.7 to -80.1,
         # since a failed drone adds no more per-step cost)
         if failure:
-            assert ideal["return"] + 2.0 < row["return"] < ideal["return"] + 6.0
+            assert ideal["return"] + 8.0 < row["return"] < ideal["return"] + 14.0
             assert row["m2"] < ideal["m2"] - 0.3  # the six survivors gather tighter (3.14-3.19 m vs 3.62 m)
         elif delay or noise:
             assert ideal["return"] - 2.0 < row["return"] < ideal["return"] - 0.03  # a worse radio or sensing costs
@@ -68,9 +68,10 @@ def test_sweep_grid_rows_degrade_resume_and_plot(tmp_path):
     assert late["m2"] == pytest.approx(ideal["m2"], rel=0.01)  # a 0.1 s delay keeps the final shape (-0.25 %)
     again = run_cell(Cell("shepherding", "aggregate", None, 8, 0, "pointmass", noise=0.2), OPTIONS)
     stored = rows[0.0, 0.2, 0.0]
-    for name, value in again.items():  # noise is seeded: the same row
-        if name != "wall_s":
+    for name, value in again.items():  # noise is seeded: the same row (the grid adds the references' columns)
+        if name not in ("wall_s", "idle_cost", "shepherding_cost", "score"):
             assert value == stored[name] or (isinstance(value, float) and np.isnan(value) and np.isnan(stored[name]))
+    assert stored["score"] == 1.0 and stored["shepherding_cost"] == again["cost"]  # its own reference, same noise
 
     resumed = run_grid(grid, tmp_path, workers=1, progress=False)
     assert resumed.ran == [] and len(resumed.skipped) == 8
@@ -176,7 +177,7 @@ def test_state_based_policies_see_the_sensing_noise_too():
     exact = run_cell(Cell("olfati", "aggregate", None, 8, 0, "pointmass"), short)
     noisy = run_cell(Cell("olfati", "aggregate", None, 8, 0, "pointmass", noise=0.2), short)
     # the noisy measurements make the spacing less even (M1 0.547 -> 0.559 m) and change the reward
-    # (-30.87 -> -30.76), without wrecking the episode
+    # (-56.94 -> -57.13), without wrecking the episode
     assert exact["m1"] * 1.01 < noisy["m1"] < exact["m1"] * 1.2
     assert 0.03 < abs(noisy["return"] - exact["return"]) < 1.0
 

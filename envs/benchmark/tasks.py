@@ -8,18 +8,32 @@ the world is ``scale`` times larger), horizontal vectors are ``(n, 2)``.
     episode = task.episode(rng, n=10, scenario=None, r_s=8.4, altitude=20.0, ground=0.0)
     terms = reward_terms(context, RewardParams(), r_s=8.4)  # (len(REWARD_TERMS), n) weighted terms; sum = reward
 
-Reward terms (each a weight times a value in [-1, 0], so a step's reward lies in [-Σ weights, 0]):
+Reward terms (each a weight times a value in [-1, 0], so a step's reward lies in [-Σ weights, 0]). Every
+term is a dimensionless ratio with its scale written beside it; R = :func:`compact_radius` of the live drones
+at 2 d_safe spacing (8.5 m for n = 20 at d_safe = 1.5 m):
 
-- ``cohesion``: −clip((‖p_i − c‖ − R)/R, 0, 1), c the task's target centre (aggregate: the centroid
-  of the live drones; track and mission: the reference p_t(t)), R the radius of a compact disc of the
-  live drones at 2 d_safe spacing.
-- ``separation``: −clip((d_safe − d_i)/d_safe, 0, 1), d_i the nearest-neighbour distance.
-- ``uniformity``: −min(1, |d_i − d̄|/d̄), the drone's share of the uniformity metric M1.
+- ``cohesion``: −min(1, ‖p_i − c‖/(2R)), c the task's target centre (aggregate: the centroid of the live
+  drones; track and mission: the reference p_t(t)). Linear from the centre out, no dead zone: it keeps
+  pulling until the swarm is packed as tightly as ``separation`` allows (scale 2R: a drone two compact
+  radii out pays the full weight).
+- ``separation``: −clip((d_safe − d_i)/d_safe, 0, 1), d_i the nearest-neighbour distance (scale d_safe).
+- ``uniformity``: −min(1, |d_i − d̄|/d_safe), d̄ the mean nearest-neighbour distance of the live drones: its
+  team mean is the uniformity metric M1 over d_safe, the same ratio as the normalised score's uniformity
+  term (:mod:`herdsim.envs.benchmark.score`).
 - ``alignment``: −min(1, ‖v_i − v_c‖/speed_scale), v_c the target velocity (0 when aggregating).
 - ``effort``: −min(1, ‖a_i‖²/a_max²), a_i the realised horizontal acceleration over the step.
 - ``connectivity``: |component of i|/n_live − 1 (0 while the swarm is one connected group).
 - ``altitude``: −min(1, |z_i − z_ref,i|/altitude_tolerance) (always 0 on the point-mass backend).
 - ``termination``: −1 on the step a drone terminates (crash, collision or leaving the arena).
+
+The optimum of the sum is the score's optimum: one connected group packed as tightly as d_safe allows
+around the target centre, at even spacing, at rest (or at the reference velocity), with no drone lost.
+Measured as ``return / steps`` of ``herdsim bench --policies idle random shepherding --sizes 20 --seeds 0-4``
+(point masses, 30 s ``aggregate`` episodes; the mean per-step team reward): idle −0.60 (cohesion −0.39,
+uniformity −0.21), random −1.54, shepherding −0.29 (cohesion −0.21, uniformity −0.04, alignment −0.04).
+Before this definition (cohesion −clip((‖p_i − c‖ − R)/R, 0, 1), zero anywhere inside R, and uniformity
+over d̄) the same runs gave −0.16 (cohesion only −0.06: idle's drones mostly sat inside R already), −1.21
+and −0.07.
 """
 
 from __future__ import annotations
@@ -56,11 +70,11 @@ class RewardParams:
     """Weights and scales of the reward terms (see the module docstring for the formulas)."""
 
     cohesion: float = 1.0
-    """Weight of staying within the compact radius of the target centre."""
+    """Weight of the distance to the target centre, in units of twice the compact radius."""
     separation: float = 1.0
     """Weight of keeping the nearest neighbour beyond ``safe_distance``."""
     uniformity: float = 0.5
-    """Weight of a nearest-neighbour distance equal to the swarm mean."""
+    """Weight of the nearest-neighbour distance's deviation from the swarm mean, in units of d_safe."""
     alignment: float = 0.5
     """Weight of matching the target velocity."""
     effort: float = 0.05
@@ -290,9 +304,9 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
     vectors = np.stack((ctx.positions - p_c[..., None, :], ctx.velocities - v_c[..., None, :], ctx.acceleration))
     squared = np.einsum("...d,...d->...", vectors, vectors)  # (3, ..., n)
     penalty = np.empty((len(REWARD_TERMS), *alive.shape))  # each row in [0, 1], order of REWARD_TERMS
-    penalty[0] = np.sqrt(squared[0]) / radius - 1.0
+    penalty[0] = np.sqrt(squared[0]) / (2.0 * radius)
     penalty[1] = 1.0 - nearest / params.safe_distance
-    penalty[2] = np.abs(nearest - mean_nearest) / mean_nearest
+    penalty[2] = np.abs(nearest - mean_nearest) / params.safe_distance
     penalty[3] = np.sqrt(squared[1]) / params.speed_scale
     penalty[4] = squared[2] / ctx.max_acceleration**2
     penalty[5] = 1.0 - component_sizes(ctx.graph).reshape(alive.shape) / n_alive

@@ -7,9 +7,10 @@
         --failure-fractions 0 0.1 0.2             # robustness: degradation curves per swept value
 
 Files in ``--out``: ``results.csv`` (one row per cell, flushed as each finishes) and ``results.json``
-(options, grid and rows, written atomically when the run starts and ends), ``leaderboard.md`` /
-``leaderboard.json`` (means with 95 % t-intervals over seeds), ``size_<task>_<backend>_<scenario>.png``
-(metrics against swarm size, one line per policy),
+(options, grid and rows, written atomically when the run starts and ends), ``references.csv`` (the idle and
+shepherding reference episodes of the normalised score that are not grid cells), ``leaderboard.md`` /
+``leaderboard.json`` (the mean normalised score and the raw metrics with 95 % t-intervals over seeds),
+``size_<task>_<backend>_<scenario>.png`` (metrics against swarm size, one line per policy),
 ``degradation_[<axis>_]<task>_<backend>_<scenario>_n<n>.png`` for every robustness axis the grid sweeps
 (success, components, negotiation error, collisions and tracking error against the packet loss — no axis in
 the name —, the delay, the noise or the failure fraction, one line per policy), ``fragmentation.png``, and
@@ -60,8 +61,8 @@ RUN_KEYS = ("out", "workers", "ray", "ray_address", "video")
 DEFAULTS: dict[str, Any] = {"out": "results/bench", "workers": None, "ray": False, "ray_address": None,
                             "video": []}
 
-SIZE_METRICS = {"success": "intact & one group [fraction]", "m1": "M1 uniformity [m]", "m2": "M2 radius [m]",
-                "return": "return per drone"}
+SIZE_METRICS = {"score": "normalised score", "success": "intact & one group [fraction]", "m1": "M1 uniformity [m]",
+                "m2": "M2 radius [m]", "return": "return per drone"}
 """Panels of the size plot: result field → axis label."""
 
 DEGRADATION_METRICS = {"success": "intact & one group [fraction]", "components": "components",

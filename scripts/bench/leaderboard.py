@@ -1,4 +1,10 @@
-"""The leaderboard: means with 95 % t-intervals over seeds, per group of cells, as rows and Markdown."""
+"""The leaderboard: means with 95 % t-intervals over seeds, per group of cells, as rows and Markdown.
+
+The first column is the normalised score (:mod:`herdsim.envs.benchmark.score`: 0 = ``idle``, 1 = the
+shepherding scheme, per seed against that seed's own references), then the raw metrics. Its interval, like
+every other, is the two-sided Student-t interval of the mean over the seeds, mean ± t_{0.975, k−1} · s/√k
+(:func:`mean_interval`; none for a single seed).
+"""
 
 from __future__ import annotations
 
@@ -18,7 +24,7 @@ RATE_FIELDS = ("success", "fragmented")
 """0/1 results shown as counts over the seeds."""
 
 LEADERBOARD_COLUMNS = {
-    "success": "intact & one group", "fragmented": "fragmented", "components": "components",
+    "score": "score", "success": "intact & one group", "fragmented": "fragmented", "components": "components",
     "collisions": "collisions",
     "m1": "M1 [m]", "m2": "M2 [m]", "void": "void", "min_distance_episode": "min dist [m]",
     "settle_time": "settle [s]", "tracking_error": "track err [m]", "negotiation_pos_error": "neg. err [m]",
