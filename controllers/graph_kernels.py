@@ -14,9 +14,13 @@ then the strict ``‖p_j − p_i‖ < r`` of eq. 2 on the square root.
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 
 import numba
 import numpy as np
+
+from herdsim.controllers.flight_kernels import cached_on_disk
 
 
 @numba.njit(cache=True, nogil=True)
@@ -75,3 +79,16 @@ def dense_world_edges(
                 azimuth[e] = math.atan2(offset[e, 1], offset[e, 0])
                 e += 1
     return i, j, offset, distance, azimuth
+
+
+def warm_up(say: Callable[[str], None] | None = None) -> float:
+    """Compile (or load from numba's cache) the graph kernel with a one-robot call; return seconds.
+
+    ``say`` gets one line before a compilation from scratch (a cold cache: about 3 s on 2 cores), none when
+    the machine code is loaded from the cache.
+    """
+    start = time.perf_counter()
+    if say is not None and not (dense_world_edges.signatures or cached_on_disk(dense_world_edges)):
+        say("compiling the neighbour-graph kernel (numba, first run only; cached afterwards) ...")
+    dense_world_edges(np.zeros((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0)
+    return time.perf_counter() - start

@@ -43,9 +43,10 @@ from typing import Any
 
 import numpy as np
 
+from herdsim.controllers import graph_kernels
 from herdsim.controllers.base import SwarmState
 from herdsim.controllers.comms import LossyNegotiator
-from herdsim.controllers.graph import NeighbourGraph, line_of_sight, world_metric_graph
+from herdsim.controllers.graph import DENSE_MAX, NeighbourGraph, line_of_sight, world_metric_graph
 from herdsim.controllers.negotiation import Negotiator, VirtualCentre
 from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
 from herdsim.controllers.policies import SwarmView
@@ -60,6 +61,7 @@ from herdsim.envs.benchmark.tasks import (
     reward_terms,
     terminations,
 )
+from herdsim.envs.io import progress_line
 from herdsim.envs.swarm_env import STATE_PER_DRONE, TIME_LIMIT, SwarmEnvConfig
 
 MAX_WORLDS = 4096
@@ -192,6 +194,8 @@ class SwarmCore:
         self.config = config
         self.n_worlds, self.n = int(n_worlds), config.n_drones
         self.dt = config.control_dt
+        if self.n <= DENSE_MAX:
+            graph_kernels.warm_up(progress_line)  # first run: compiles, and says so on stderr; then loads the cache
         self.task = config.task_object
         self.max_steps = max(1, round(config.episode_length * config.control_rate_hz))
         self.layout = ObservationLayout(config.n_sectors)

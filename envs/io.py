@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,6 +27,11 @@ class MissingDependencyError(ModuleNotFoundError):
     """An optional dependency a requested feature needs is not installed; the message says what to install.
     The command line reports it in one line with exit status 2 (any other ``ImportError`` is a bug and
     keeps its traceback)."""
+
+
+def progress_line(line: str) -> None:
+    """One line of progress on stderr, beside tqdm's bars (absl leaves the root logger at WARNING)."""
+    print(line, file=sys.stderr, flush=True)
 
 
 @contextlib.contextmanager

@@ -62,7 +62,6 @@ import logging
 import marshal
 import math
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,7 +75,7 @@ from herdsim.controllers import flight_kernels
 from herdsim.controllers.attitude import allocation_matrix, pd_gains
 from herdsim.controllers.base import check_choice, check_range
 from herdsim.controllers.converter import GRAVITY, euler_to_matrix, quat_to_matrix
-from herdsim.envs.io import atomic_path, write_text
+from herdsim.envs.io import atomic_path, progress_line, write_text
 
 log = logging.getLogger(__name__)
 
@@ -411,11 +410,6 @@ def motor_alpha(physics_dt: float, tau: float | np.ndarray) -> float | np.ndarra
     return np.where(tau > 0, -np.expm1(-physics_dt / np.maximum(tau, 1e-300)), 1.0)
 
 
-def _progress(line: str) -> None:
-    """One line of progress on stderr (beside tqdm's bars; absl leaves the root logger at WARNING)."""
-    print(line, file=sys.stderr, flush=True)
-
-
 def _real_array(name: str, value: object, shapes: tuple[tuple[int, ...], ...]) -> np.ndarray | float:
     """``value`` as a float array of one of ``shapes``, finite; else ``ValueError`` naming the problem.
 
@@ -514,7 +508,7 @@ class QuadrotorSwarm:
         self._body_index = bodies.astype(np.int64)
         self._qpos_index = m.jnt_qposadr[joints].astype(np.int64)
         self._dof_index = m.jnt_dofadr[joints].astype(np.int64)
-        flight_kernels.warm_up(_progress)  # compiles (first run: seconds, and says so) or loads the cached kernels
+        flight_kernels.warm_up(progress_line)  # compiles (first run: seconds, and says so) or loads the cached kernels
         self._contact_bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
         # Views into MjData (fixed buffers, never reallocated) and preallocated work arrays.
