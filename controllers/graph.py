@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from herdsim.controllers.graph_kernels import dense_world_edges
+from herdsim.controllers.graph_kernels import dense_world_edges, first_min_per_key
 
 TWO_PI = 2.0 * np.pi
 
@@ -196,13 +196,8 @@ def line_of_sight(
     """
     heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[graph.i]
     key = graph.i * n_sectors + sector_index(graph.azimuth, n_sectors, heading_e)
-    # nearest per (robot, sector) by a scatter-min, O(e); exact distance ties keep the first edge
-    nearest = np.full(graph.n * n_sectors, np.inf)
-    np.minimum.at(nearest, key, graph.distance)
-    candidates = np.flatnonzero(graph.distance == nearest[key])
-    if candidates.size > np.count_nonzero(np.isfinite(nearest)):
-        candidates = candidates[np.unique(key[candidates], return_index=True)[1]]
-    los = graph._take(candidates)  # flatnonzero and unique return sorted indices
+    # nearest per (robot, sector) in one pass, O(e); exact distance ties keep the first edge
+    los = graph._take(np.flatnonzero(first_min_per_key(key, graph.distance, graph.n * n_sectors)))
     herding = np.bincount(los.i, minlength=graph.n) < n_sectors
     return los, herding
 

@@ -81,14 +81,55 @@ def dense_world_edges(
     return i, j, offset, distance, azimuth
 
 
+@numba.njit(cache=True, nogil=True)
+def first_min_per_key(key: np.ndarray, values: np.ndarray, n_keys: int) -> np.ndarray:
+    """Mark, for each key, the first element holding its smallest value.
+
+    Args:
+        key: ``(e,)`` int64 in ``[0, n_keys)``.
+        values: ``(e,)`` float64.
+        n_keys: number of keys.
+
+    Returns:
+        ``(e,)`` bool, True at the first index of each key's minimum (exact ties keep the first).
+    """
+    best = np.full(n_keys, np.inf)
+    first = np.full(n_keys, -1, dtype=np.int64)
+    for e in range(key.size):
+        if values[e] < best[key[e]]:
+            best[key[e]] = values[e]
+            first[key[e]] = e
+    chosen = np.zeros(key.size, dtype=np.bool_)
+    for k in range(n_keys):
+        if first[k] >= 0:
+            chosen[first[k]] = True
+    return chosen
+
+
+@numba.njit(cache=True, nogil=True)
+def segment_min_into(out: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
+    """``out[index[e]] = min(out[index[e]], values[e])`` for every e, in place (``np.minimum.at``)."""
+    for e in range(index.size):
+        if values[e] < out[index[e]]:
+            out[index[e]] = values[e]
+
+
+GRAPH_KERNELS = (dense_world_edges, first_min_per_key, segment_min_into)
+"""The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
+
+
 def warm_up(say: Callable[[str], None] | None = None) -> float:
-    """Compile (or load from numba's cache) the graph kernel with a one-robot call; return seconds.
+    """Compile (or load from numba's cache) the graph kernels with one-robot calls; return seconds.
 
     ``say`` gets one line before a compilation from scratch (a cold cache: about 3 s on 2 cores), none when
     the machine code is loaded from the cache.
     """
     start = time.perf_counter()
-    if say is not None and not (dense_world_edges.signatures or cached_on_disk(dense_world_edges)):
-        say("compiling the neighbour-graph kernel (numba, first run only; cached afterwards) ...")
+    if say is not None and not all(kernel.signatures or cached_on_disk(kernel) for kernel in GRAPH_KERNELS):
+        say("compiling the neighbour-graph kernels (numba, first run only; cached afterwards) ...")
     dense_world_edges(np.zeros((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0)
+    one = np.zeros(1, dtype=np.int64)
+    first_min_per_key(one, np.zeros(1), 1)
+    segment_min_into(np.zeros(1), one, np.zeros(1))  # nearest distances
+    segment_min_into(one.copy(), one, one)  # component labels
     return time.perf_counter() - start

@@ -8,7 +8,7 @@ import pytest
 from oracles import graph_numpy as oracle
 
 from herdsim.controllers.graph import metric_graph, world_metric_graph
-from herdsim.controllers.graph_kernels import dense_world_edges
+from herdsim.controllers.graph_kernels import dense_world_edges, first_min_per_key, segment_min_into
 
 R_S = 8.4
 
@@ -55,3 +55,22 @@ def test_single_world_graph_is_the_batch_of_one():
     batch = world_metric_graph(positions, np.ones((1, 40), dtype=bool), R_S)
     for name in ("i", "j", "offset", "distance", "azimuth"):
         np.testing.assert_array_equal(getattr(single, name), getattr(batch, name))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_first_min_per_key_equals_the_scatter_min_with_ties(seed):
+    rng = np.random.default_rng(seed)
+    key = np.sort(rng.integers(0, 40, size=300))
+    values = rng.integers(0, 5, size=300).astype(float)  # many exact ties: the first edge must win
+    np.testing.assert_array_equal(first_min_per_key(key, values, 50), oracle.first_min_per_key(key, values, 50))
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.int64])
+def test_segment_min_into_equals_numpy_minimum_at(dtype):
+    rng = np.random.default_rng(1)
+    index = rng.integers(0, 30, size=500)
+    values = rng.integers(-100, 100, size=500).astype(dtype)
+    got, want = np.full(30, 50, dtype=dtype), np.full(30, 50, dtype=dtype)
+    segment_min_into(got, index, values)
+    np.minimum.at(want, index, values)
+    np.testing.assert_array_equal(got, want)

@@ -46,6 +46,7 @@ import numpy as np
 
 from herdsim.controllers.base import Reference, ReferenceSample, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
+from herdsim.controllers.graph_kernels import segment_min_into
 from herdsim.envs.benchmark.scenarios import (
     INFORMED_FRACTION,
     SCENARIOS,
@@ -256,7 +257,7 @@ def nearest_distances(los: NeighbourGraph, r_s: float) -> np.ndarray:
     """``(n,)`` nearest-neighbour distances within r_s (the nearest neighbour is always a line-of-sight
     one); r_s for a drone without neighbours."""
     nearest = np.full(los.n, float(r_s))
-    np.minimum.at(nearest, los.i, los.distance)
+    segment_min_into(nearest, los.i, los.distance)
     return nearest
 
 
@@ -270,7 +271,7 @@ def component_sizes(graph: NeighbourGraph) -> np.ndarray:
     labels = np.arange(graph.n)
     while True:
         new = labels.copy()
-        np.minimum.at(new, graph.i, labels[graph.j])
+        segment_min_into(new, graph.i, labels[graph.j])
         new = new[new]
         if np.array_equal(new, labels):
             break

@@ -24,3 +24,15 @@ def dense_world_edges(positions: np.ndarray, alive: np.ndarray, radius: float):
     keep = distance < radius
     i, j, offset, distance = i[keep], j[keep], offset[keep], distance[keep]
     return i, j, offset, distance, np.arctan2(offset[:, 1], offset[:, 0])
+
+
+def first_min_per_key(key: np.ndarray, values: np.ndarray, n_keys: int) -> np.ndarray:
+    """The scatter-min selection the line-of-sight graph used: the first edge of each key's minimum."""
+    nearest = np.full(n_keys, np.inf)
+    np.minimum.at(nearest, key, values)
+    candidates = np.flatnonzero(values == nearest[key])
+    if candidates.size > np.count_nonzero(np.isfinite(nearest)):
+        candidates = candidates[np.unique(key[candidates], return_index=True)[1]]
+    chosen = np.zeros(key.size, dtype=bool)
+    chosen[candidates] = True
+    return chosen
