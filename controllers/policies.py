@@ -245,11 +245,12 @@ def half_gain_shepherding_policy(spec: SwarmSpec = PAPER) -> ShepherdingPolicy:
     """The shepherding scheme with its four gains κ1–κ4 halved (a weaker tuning of the same law).
 
     Halving κ1 and κ2 together leaves the zero of the pair force, hence the lattice spacing, where it was;
-    the halved κ1, κ3 and κ4 gather the swarm more slowly. Measured (point masses, ``aggregate``, seeds 0–4):
-    the same end shape (n = 20, 30 s: M2 5.1 m against 5.0 m), a larger mean M2 on the way (5.7 m against
-    5.5 m), normalised score 0.6–0.9 on n = 10, 10 s episodes. Scaling the law's *output* by 0.5 instead
-    changes almost nothing: the law's raw accelerations mostly exceed the ±4 m/s² action box, which clips
-    them either way. It is the known policy between ``idle`` and the scheme that tests the score's ordering.
+    the halved κ1, κ3 and κ4 gather the swarm more slowly. Measured (point masses): the same end shape
+    (``aggregate``, n = 20, 30 s, seeds 0–4: M2 5.1 m against 5.0 m), a larger mean M2 on the way (5.7 m
+    against 5.5 m), normalised score 0.81–0.94 on n = 10, 8–10 s episodes of ``aggregate`` and ``track``.
+    Scaling the law's *output* by 0.5 instead changes almost nothing: the law's raw accelerations mostly
+    exceed the ±4 m/s² action box, which clips them either way. It is the known policy between ``idle`` and
+    the scheme that tests the score's ordering.
     """
     p = ShepherdingParams(r_b=spec.r_b, r_s=spec.r_s, n_sectors=spec.n_sectors)
     return ShepherdingPolicy(replace(p, kappa1=p.kappa1 / 2, kappa2=p.kappa2 / 2, kappa3=p.kappa3 / 2,

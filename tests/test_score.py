@@ -60,7 +60,8 @@ def test_the_score_orders_known_policies(rows, task):
     assert (scores[task, "idle"] == 0.0).all()
     assert (scores[task, "shepherding"] == 1.0).all()
     half = scores[task, "half_gain"]
-    assert ((half > 0.05) & (half < 0.98)).all(), half  # it gathers, but more slowly than the scheme
+    # it gathers, but more slowly than the scheme (measured: 0.83-0.89 on aggregate, 0.81-0.92 on track)
+    assert ((half > 0.05) & (half < 0.98)).all(), half
     assert (scores[task, "random"] < 0.5).all() and scores[task, "random"].mean() < 0.0  # worse than idle
 
 
@@ -187,8 +188,8 @@ def test_cohesion_keeps_pulling_until_the_swarm_is_compact():
 
 def test_standing_still_is_clearly_worse_than_aggregating(rows):
     """Mean per-step reward (team mean) over the seeds: the scheme well above idle, and the four policies in
-    the score's order (measured on these cells: shepherding −0.36, half gains −0.39, idle −0.59, random
-    −0.96)."""
+    the score's order (measured on these cells: shepherding −0.40, half gains −0.43, idle −0.59, random
+    −0.91)."""
     per_step = {name: np.mean([row["return"] / row["steps"] for row in rows["aggregate", name]])
                 for name in POLICIES}
     assert per_step["shepherding"] > 0.7 * per_step["idle"]  # rewards are penalties: 30 % less or better

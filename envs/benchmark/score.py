@@ -68,7 +68,7 @@ COST_TERMS = ("compactness", "uniformity", "fragmentation", "separation", "losse
 """Names of the cost terms, in order."""
 
 GAP_FLOOR = 0.05
-"""Smallest denominator C_idle − C_shepherding of the score, in cost units (1 % of the cost's range)."""
+"""Smallest denominator C_idle − C_shepherding of the score, in cost units (under 1 % of the cost's range)."""
 
 ROW_INPUTS = ("n", "alive", "lost", "failed", "m1_mean", "m2_mean", "components", "separation_mean",
               "tracking_error_mean")
