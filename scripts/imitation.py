@@ -249,6 +249,9 @@ class Trained:
     progress: list[dict[str, float]]
 
 
+COUNTS = ("iteration", "agent_steps", "samples")
+"""Columns of ``progress.csv`` that hold whole numbers."""
+
 PROGRESS_FIELDS = ("iteration", "agent_steps", "wall_s", "samples", "beta", "train_loss", "onpolicy_loss",
                    "m1", "m2", "components", "lost", "collisions", "one_group")
 
@@ -333,11 +336,12 @@ def train(args: Args) -> Trained:
     return Trained(meta, actor, progress)
 
 
-def write_progress(out: Path, rows: list[dict[str, float]]) -> None:
+def write_progress(out: Path, rows: list[dict[str, float]], columns: tuple[str, ...] = PROGRESS_FIELDS) -> None:
+    """``out/progress.csv`` (atomically), one row per round."""
     from herdsim.envs.io import atomic_path
 
     with atomic_path(out / "progress.csv") as tmp, open(tmp, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=PROGRESS_FIELDS, restval="")
+        writer = csv.DictWriter(fh, fieldnames=columns, restval="")
         writer.writeheader()
         writer.writerows(rows)
 
@@ -345,7 +349,8 @@ def write_progress(out: Path, rows: list[dict[str, float]]) -> None:
 def draw_learning_curve(out: Path, progress: list[dict[str, float]], references: dict[str, dict[str, float]],
                         path: Path | None = None) -> str:
     """``learning_curve.png``: losses and the evaluation's M2 and lost drones per round, against agent-steps
-    (top row) and wall time (bottom row); the expert's and idle's M2 on the same seeds as lines."""
+    (top row) and wall time (bottom row); the expert's and idle's M2 on the same seeds as lines. With a
+    ``score`` in the rows (:func:`score_curve`), a fourth panel shows the harness's normalised score."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -353,7 +358,8 @@ def draw_learning_curve(out: Path, progress: list[dict[str, float]], references:
 
     from herdsim.scripts.figures import save
 
-    fig, axes = plt.subplots(2, 3, figsize=(9.0, 5.0), layout="constrained")
+    scored = all(math.isfinite(p.get("score", math.nan)) for p in progress)
+    fig, axes = plt.subplots(2, 3 + scored, figsize=(3.0 * (3 + scored), 5.0), layout="constrained")
     for row, (xkey, xlabel) in zip(axes, (("agent_steps", "agent-steps"), ("wall_s", "wall time [s]")), strict=True):
         x = [p[xkey] for p in progress]
         row[0].semilogy(x, [p["train_loss"] for p in progress], "o-", ms=3, label="training (aggregate)")
@@ -367,9 +373,48 @@ def draw_learning_curve(out: Path, progress: list[dict[str, float]], references:
         row[1].legend(fontsize=6)
         row[2].plot(x, [p["lost"] for p in progress], "o-", ms=3, color="tab:red")
         row[2].set_ylabel("drones lost per episode", fontsize=7)
+        if scored:
+            row[3].plot(x, [p["score"] for p in progress], "o-", ms=3, color="tab:green")
+            for level, style in ((1.0, "--"), (0.0, ":")):
+                row[3].axhline(level, ls=style, color="0.3", lw=1)
+            row[3].set_ylabel("normalised score (harness; 1 = shepherding, 0 = idle)", fontsize=7)
         for ax in row:
             ax.set_xlabel(xlabel, fontsize=7)
             ax.tick_params(labelsize=6)
     fig.suptitle("Behaviour cloning + DAgger of the shepherding scheme: aggregate, point masses "
                  "(evaluation: the learner alone on held-out seeds after each round)", fontsize=8)
     return save(fig, path or out / "learning_curve.png")
+
+
+def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: int = 1) -> list[dict[str, float]]:
+    """Every round's checkpoint of the run in ``out`` through the harness (``herdsim bench``'s grid runner,
+    point-mass ``aggregate`` at the run's size and episode length, on ``seeds``): the mean normalised score
+    of each round is added to ``progress.csv`` (column ``score``, with ``score_seeds``) and to the learning
+    curve. The harness's rows are kept in ``out/score_curve/``.
+
+    Returns:
+        The progress rows with ``score``.
+    """
+    import json
+
+    from herdsim.controllers.learned import load_actor
+    from herdsim.scripts.bench.execution import run_grid
+    from herdsim.scripts.bench.grid import EpisodeOptions, Grid
+
+    out = Path(out)
+    with open(out / "progress.csv", newline="") as fh:
+        progress = [{k: (int if k in COUNTS else float)(v) for k, v in row.items() if v != ""}
+                    for row in csv.DictReader(fh)]
+    settings = json.loads((out / "references.json").read_text())
+    names = {int(p["iteration"]): "learned:" + str(out / "checkpoints" / f"iter_{int(p['iteration'])}.pt")
+             for p in progress}
+    run = load_actor(names[0][len("learned:"):])[1]["args"]  # the run's settings, stored in every checkpoint
+    grid = Grid(policies=tuple(names.values()), tasks=("aggregate",), sizes=(int(run["n_drones"]),),
+                seeds=tuple(seeds), options=EpisodeOptions(episode_seconds=float(run["episode_seconds"])))
+    rows = run_grid(grid, out / "score_curve", workers=workers, progress=False).rows
+    for p in progress:
+        p["score"] = float(np.mean([r["score"] for r in rows if r["policy"] == names[int(p["iteration"])]]))
+        p["score_seeds"] = len(seeds)
+    write_progress(out, progress, (*PROGRESS_FIELDS, "score", "score_seeds"))
+    draw_learning_curve(out, progress, {k: settings[k] for k in ("shepherding", "idle")})
+    return progress
