@@ -122,6 +122,7 @@ def test_bench_rows_carry_the_score_and_references_run_once(tmp_path):
                                        for p in ("olfati", "idle") for s in (0, 1))
     with open(tmp_path / REFERENCE_FILE) as fh:
         assert sorted(r["key"] for r in csv.DictReader(fh)) == sorted(references)
+    assert all(math.isfinite(row["score"]) for row in again.rows)
     rows = {row["key"]: row for row in again.rows}
     assert rows["idle|aggregate|default|n=6|seed=0|pointmass"]["score"] == 0.0  # its own reference
     board = leaderboard(again.rows, wider)
@@ -148,8 +149,7 @@ def test_result_files_from_before_the_score_still_load(tmp_path):
     report = run_grid(grid, tmp_path, workers=1, progress=False)
     assert not report.ran and len(report.rows) == 1
     row = report.rows[0]
-    # no episode means recorded: no cost, no score (idle's reference, in references.csv, is still known)
-    assert all(math.isnan(row[name]) for name in new if name != "idle_cost") and math.isfinite(row["idle_cost"])
+    assert all(math.isnan(row[name]) for name in new)  # no episode means recorded: no cost, no score
     assert math.isnan(episode_cost(row))
     with open(path) as fh:
         assert list(next(csv.reader(fh))) == list(ROW_FIELDS)  # upgraded in place

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import itertools
 import os
 import signal
 import sys
@@ -70,12 +69,13 @@ def run_grid(
 ) -> GridReport:
     """Run every cell of ``grid`` not yet stored in ``out`` and store each row, scored, as it arrives.
 
-    First the reference cells of the pending cells (``idle`` and shepherding on the same task, scenario,
-    size, seed, backend and robustness values; :mod:`herdsim.scripts.bench.scoring`) that neither
-    ``results.csv`` nor ``references.csv`` holds run, once each; those that are grid cells are then stored
-    as such, not run again, the others kept in ``references.csv``. Every row gets its ``idle_cost``,
-    ``shepherding_cost`` and ``score``; stored rows are scored again on read (rows from before the score
-    existed have no cost and keep a NaN score).
+    The reference cells of the pending cells (``idle`` and shepherding on the same task, scenario, size,
+    seed, backend and robustness values; :mod:`herdsim.scripts.bench.scoring`) that neither ``results.csv``
+    nor ``references.csv`` holds run first, once each, each cell's two side by side: those that are grid
+    cells are stored as grid rows, the others kept in ``references.csv``. A row is stored, with its
+    ``idle_cost``, ``shepherding_cost`` and ``score``, once both its references are known (rows are never
+    rewritten afterwards), so a kill loses the cells in flight and the few rows waiting for a reference
+    still running. Rows from before the score existed have no cost and keep a NaN score.
 
     Args:
         grid: the grid.
@@ -111,34 +111,36 @@ def run_grid(
         done = store.done
         pending = [cell for cell in cells if cell.key not in done]
         in_grid = {cell.key for cell in pending}
+        missing = references.missing(pending)  # each cell's idle and shepherding, side by side, run first
+        first = {ref.key for ref in missing}
+        order = missing + [cell for cell in pending if cell.key not in first]
+        extra = sum(ref.key not in in_grid for ref in missing)
         ran: list[str] = []
+        waiting: list[dict[str, Any]] = []  # grid rows whose references are still running
         try:
-            missing = references.missing(pending)
-            with tqdm(total=len(missing), desc="references", unit="cell", disable=not progress or not missing,
-                      dynamic_ncols=True) as bar, contextlib.closing(
-                          execute(missing, grid.options, workers=workers, ray=ray, ray_address=ray_address)) as rows:
-                for row in rows:  # grid cells among them are stored below (without running again)
-                    references.add(row, keep=row["key"] not in in_grid)
-                    bar.update()
-            reused = [references.rows[cell.key] for cell in pending if cell.key in references.rows]
-            to_run = [cell for cell in pending if cell.key not in references.rows]
-            with tqdm(total=len(cells), initial=len(cells) - len(pending), desc="bench", unit="cell",
+            with tqdm(total=len(cells) + extra, initial=len(cells) - len(pending), desc="bench", unit="cell",
                       disable=not progress, dynamic_ncols=True) as bar, contextlib.closing(
-                          execute(to_run, grid.options, workers=workers, ray=ray, ray_address=ray_address)) as rows:
-                for row in itertools.chain(reused, rows):
-                    row = references.attach(row)
-                    store.append(row)
-                    ran.append(row["key"])
+                          execute(order, grid.options, workers=workers, ray=ray, ray_address=ray_address)) as rows:
+                for row in rows:
                     bar.update()
-                    if on_row is not None:
-                        on_row(row)
-                    if hold_after is not None and len(ran) >= hold_after:
-                        while True:  # the test hook: wait here to be killed
-                            time.sleep(3600)
+                    if row["key"] in first:
+                        references.add(row, keep=row["key"] not in in_grid)
+                    if row["key"] in in_grid:
+                        waiting.append(row)
+                    ready = [r for r in waiting if references.known(r)]
+                    waiting = [r for r in waiting if not references.known(r)]
+                    for finished in map(references.attach, ready):
+                        store.append(finished)
+                        ran.append(finished["key"])
+                        if on_row is not None:
+                            on_row(finished)
+                        if hold_after is not None and len(ran) >= hold_after:
+                            while True:  # the test hook: wait here to be killed
+                                time.sleep(3600)
         except KeyboardInterrupt as err:
             raise BenchInterrupted(getattr(err, "signum", signal.SIGINT), kept=len(store.rows)) from None
         wanted = {cell.key for cell in cells}
-        rows = [references.attach(row) for row in store.rows if row["key"] in wanted]  # stored rows too
+        rows = [row for row in store.rows if row["key"] in wanted]
     return GridReport(rows, ran, [cell.key for cell in cells if cell.key in done])
 
 

@@ -7,8 +7,8 @@ task, scenario, size, seed, backend and robustness values), run once through :fu
 
 The cost and the score are :mod:`herdsim.envs.benchmark.score`'s. A grid (:func:`~herdsim.scripts.bench.
 execution.run_grid`) first runs the reference cells it does not hold yet, keeps those that are not grid cells
-in ``references.csv`` beside ``results.csv`` (so a resumed or extended run does not rerun them), reuses the
-rows of those that are, and attaches the score to every row as it is stored.
+in ``references.csv`` beside ``results.csv`` (so a resumed or extended run does not rerun them), stores those
+that are as grid rows, and attaches the score to every row as it is stored.
 """
 
 from __future__ import annotations
@@ -85,6 +85,10 @@ class ReferenceCache:
                 if new:
                     writer.writeheader()
                 writer.writerow({name: row[name] for name in ROW_FIELDS})
+
+    def known(self, row: Mapping[str, Any]) -> bool:
+        """Whether both references of a row's cell are known (always, for tasks without a score)."""
+        return all(ref.key in self.rows for ref in reference_cells(cell_of(row)))
 
     def costs(self, cell: Cell | Mapping[str, Any]) -> tuple[float, float]:
         """``(idle_cost, shepherding_cost)`` of a cell (or a row); NaN where a reference is not known."""
