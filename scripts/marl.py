@@ -178,8 +178,9 @@ def train(args: Args) -> Trained:
     stopped_early = False
     try:
         experiment.run()
-    except Deadline:
+    except Deadline:  # BenchMARL prints "Experiment failed and is closing gracefully" on it
         stopped_early = True
+        print(f"stopped at the {args.max_minutes:g}-minute limit")
     progress.finish()
     wall = time.perf_counter() - start
     actor = export_actor(experiment)

@@ -278,6 +278,8 @@ class Progress(Callback):
 
     def on_batch_collected(self, batch: TensorDictBase) -> None:
         self._flush()
+        if self.deadline is not None and time.monotonic() >= self.deadline:
+            raise Deadline  # before the batch counts: it is not trained on
         self._agent_steps += batch.numel() * self.n
         live = batch[GROUP, "mask"]  # the drones that acted in the step
         reward = batch["next", GROUP, "reward"].squeeze(-1)
@@ -289,8 +291,6 @@ class Progress(Callback):
             "episodes": int(done.sum()),
             "episode_return": float(returns.mean()) if returns is not None else math.nan,
         }
-        if self.deadline is not None and time.monotonic() >= self.deadline:
-            raise Deadline
 
     def on_train_end(self, training_td: TensorDictBase, group: str) -> None:
         for key, value in training_td.items():
