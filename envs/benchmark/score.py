@@ -15,16 +15,16 @@ the metrics of the episode (swarm units; R = :func:`~herdsim.envs.benchmark.task
 drones alive at the end at 2 d_safe spacing, 8.5 m for n = 20; d_safe = ``RewardParams.safe_distance`` =
 1.5 m, the reward's own scale):
 
-============== ====== ==================================================== ==================================
-term           weight value                                                scale
-============== ====== ==================================================== ==================================
-compactness    1      min(1, mean_t M2(t) / 2R)                            2R
-uniformity     0.5    min(1, mean_t M1(t) / d_safe)                        d_safe
-fragmentation  1      1 if the live swarm ends in more than one group      (0 or 1)
-separation     1      mean_t mean_i clip((d_safe − d_i(t)) / d_safe, 0, 1)  d_safe (d_i: nearest neighbour)
-losses         2      (drones lost other than by scheduled failure) / n    n
-tracking       1      min(1, mean_t ‖centroid − p_ref‖ / 2R) (``track``)   2R
-============== ====== ==================================================== ==================================
+============== ====== ====================================================== ==============================
+term           weight value                                                  scale
+============== ====== ====================================================== ==============================
+compactness    1      min(1, mean_t M2(t) / 2R)                              2R
+uniformity     0.5    min(1, mean_t M1(t) / d_safe)                          d_safe
+fragmentation  1      1 if the live swarm ends in more than one group        (0 or 1)
+separation     1      mean_t mean_i clip((d_safe − d_i(t)) / d_safe, 0, 1)   d_safe (d_i: nearest neighbour)
+losses         2      (drones lost other than by scheduled failure) / n      n
+tracking       1      min(1, mean_t ‖centroid − p_ref‖ / 2R) (``track``)     2R
+============== ====== ====================================================== ==============================
 
 The means over t are over the harness's metric samples (every ``EpisodeOptions.sample_seconds`` = 0.5 s
 and at the end, live drones only). So C ∈ [0, 6.5] (``aggregate``: [0, 5.5]). The terms are those the
@@ -32,8 +32,10 @@ reward pays per step
 (:func:`~herdsim.envs.benchmark.tasks.reward_terms`: cohesion over 2R, uniformity over d_safe, connectivity,
 separation, termination), so the reward's optimum — one group packed as tightly as d_safe allows, evenly
 spaced, nobody lost, on the reference — is the score's. Like the reward, which is summed over the steps,
-the terms are averaged over the episode: a swarm that gathers slowly scores below one that gathers fast,
-even if both end in the same shape. With fewer than two drones left the swarm metrics are undefined
+compactness, uniformity, separation and tracking are averaged over the episode: a swarm that gathers slowly
+scores below one that gathers fast, even if both end in the same shape. Measured (point masses, n = 20,
+seeds 0–4, ``herdsim bench``): C_idle 0.94 / 1.94 and C_shepherding 0.36 / 0.36 on ``aggregate`` /
+``track``, so the gap is far above the floor below. With fewer than two drones left the swarm metrics are undefined
 (NaN), and each term that reads them costs its full weight.
 
 **The score** is ``(C_idle − C) / (C_idle − C_shepherding)``, with both references run on the same task,
