@@ -377,12 +377,12 @@ def draw_learning_curve(out: Path, progress: list[dict[str, float]], references:
             row[3].plot(x, [p["score"] for p in progress], "o-", ms=3, color="tab:green")
             for level, style in ((1.0, "--"), (0.0, ":")):
                 row[3].axhline(level, ls=style, color="0.3", lw=1)
-            row[3].set_ylabel("normalised score (harness; 1 = shepherding, 0 = idle)", fontsize=7)
+            row[3].set_ylabel("normalised score (harness)", fontsize=7)
         for ax in row:
             ax.set_xlabel(xlabel, fontsize=7)
             ax.tick_params(labelsize=6)
-    fig.suptitle("Behaviour cloning + DAgger of the shepherding scheme: aggregate, point masses "
-                 "(evaluation: the learner alone on held-out seeds after each round)", fontsize=8)
+    fig.suptitle("Behaviour cloning + DAgger of the shepherding scheme: aggregate, point masses (each round's "
+                 "learner alone on held-out seeds; score: 1 = shepherding, 0 = idle)", fontsize=8)
     return save(fig, path or out / "learning_curve.png")
 
 
