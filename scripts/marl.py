@@ -174,6 +174,7 @@ def train(args: Args) -> Trained:
     experiment = build_experiment(args, out, [progress])
     env_config = experiment.task.config["env"]
     progress.n = n = int(env_config["n_drones"])
+    progress.reward_scale = float(experiment.task.config["reward_scale"])
     start = time.perf_counter()
     stopped_early = False
     try:

@@ -38,7 +38,7 @@ from benchmarl.models.common import parse_model_config
 from benchmarl.utils import _read_yaml_config
 from tensordict import TensorDictBase
 from torchrl.data import Composite
-from torchrl.envs import ClipTransform, EnvBase, ObservationNorm, Transform
+from torchrl.envs import ClipTransform, EnvBase, ObservationNorm, RewardScaling, Transform
 
 from herdsim.envs.torch_env import GROUP, HerdTorchRLEnv
 
@@ -142,7 +142,9 @@ class HerdTaskClass(TaskClass):
 
     def get_env_transforms(self, env: EnvBase) -> list[Transform]:
         stats, clip = self.statistics(), float(self.config["obs_clip"])
-        transforms: list[Transform] = []
+        # rewards times reward_scale: values of O(1) that BenchMARL's critics (no value normalisation) can fit
+        transforms: list[Transform] = [RewardScaling(loc=0.0, scale=float(self.config["reward_scale"]),
+                                                     in_keys=[(GROUP, "reward")])]
         for key in ((GROUP, "observation"), "state"):
             mean, std = stats[key[-1] if isinstance(key, tuple) else key]
             transforms += [ObservationNorm(loc=mean, scale=std, in_keys=[key], standard_normal=True),
@@ -263,9 +265,9 @@ class Progress(Callback):
 
     FIELDS = ("iteration", "agent_steps", "wall_s", "reward_per_step", "episodes", "episode_return", "losses")
 
-    def __init__(self, path: Path, deadline: float | None, n: int = 1) -> None:
+    def __init__(self, path: Path, deadline: float | None, n: int = 1, reward_scale: float = 1.0) -> None:
         super().__init__()
-        self.path, self.n, self.deadline = path, n, deadline
+        self.path, self.n, self.deadline, self.reward_scale = path, n, deadline, reward_scale
         self.rows: list[dict[str, Any]] = []
         self.start = time.perf_counter()
         self._agent_steps = 0
@@ -282,9 +284,10 @@ class Progress(Callback):
             raise Deadline  # before the batch counts: it is not trained on
         self._agent_steps += batch.numel() * self.n
         live = batch[GROUP, "mask"]  # the drones that acted in the step
-        reward = batch["next", GROUP, "reward"].squeeze(-1)
+        reward = batch["next", GROUP, "reward"].squeeze(-1) / self.reward_scale  # in the env's units
         done = batch["next", "done"].squeeze(-1)
-        returns = batch["next", GROUP, "episode_reward"].squeeze(-1).mean(-1)[done] if done.any() else None
+        returns = (batch["next", GROUP, "episode_reward"].squeeze(-1).mean(-1)[done] / self.reward_scale
+                   if done.any() else None)
         self._pending = {
             "agent_steps": self._agent_steps,
             "reward_per_step": float(reward[live].mean()) if live.any() else math.nan,

@@ -12,3 +12,6 @@ env:
 calibration_worlds: 16
 calibration_steps: 100
 obs_clip: 10.0
+# Rewards times reward_scale for training (BenchMARL's critics have no value normalisation: unscaled, the
+# values of 30 s episodes are ~ -0.6 / (1 - gamma) = -120, and the critic's loss swamps the advantages).
+reward_scale: 0.02
