@@ -14,7 +14,9 @@ own YAML defaults with herdsim's overrides in the same folder (``experiment.yaml
 
 Observations and the state go through a fixed normaliser (mean and variance of a seeded calibration
 rollout with random actions; constant inputs get standard deviation 1) clipped to ±``obs_clip``, as
-TorchRL transforms on the env; the exported actor (:func:`export_actor`) holds the same numbers.
+TorchRL transforms on the env; the exported actor (:func:`export_actor`) holds the same numbers. Rewards
+are multiplied by the task's ``reward_scale`` for training (BenchMARL's critics have no value
+normalisation); the logs give them in the env's units.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import benchmarl
 import numpy as np
 import torch
 from benchmarl.algorithms import IppoConfig, MappoConfig, MasacConfig
@@ -45,7 +48,8 @@ from herdsim.envs.torch_env import GROUP, HerdTorchRLEnv
 CONF_DIR = Path(__file__).with_name("conf") / "marl"
 """herdsim's BenchMARL configuration files (task, experiment, model and algorithm overrides)."""
 
-BENCHMARL_CONF = Path(__import__("benchmarl").__file__).parent / "conf"
+BENCHMARL_CONF = Path(benchmarl.__file__).parent / "conf"
+"""BenchMARL's own configuration defaults (``experiment/``, ``algorithm/``, ``model/layers/``)."""
 
 ALGORITHMS = {"mappo": MappoConfig, "ippo": IppoConfig, "masac": MasacConfig}
 """BenchMARL algorithms herdsim trains (continuous actions; each has ``CONF_DIR/<name>.yaml``)."""
@@ -80,7 +84,7 @@ def observation_statistics(env_config: dict[str, Any], worlds: int, steps: int, 
 class HerdTaskClass(TaskClass):
     """A herdsim task for BenchMARL: ``config`` is the task's YAML (``env``: keyword arguments of
     :func:`herdsim.envs.torchrl_env`; ``calibration_worlds``, ``calibration_steps``, ``obs_clip``: the
-    normaliser)."""
+    normaliser; ``reward_scale``: the factor on the training rewards)."""
 
     def __init__(self, name: str, config: dict[str, Any]) -> None:
         super().__init__(name, config)
