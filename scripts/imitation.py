@@ -386,11 +386,12 @@ def draw_learning_curve(out: Path, progress: list[dict[str, float]], references:
     return save(fig, path or out / "learning_curve.png")
 
 
-def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: int = 1) -> list[dict[str, float]]:
+def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: int = 1,
+                plot: bool = True) -> list[dict[str, float]]:
     """Every round's checkpoint of the run in ``out`` through the harness (``herdsim bench``'s grid runner,
     point-mass ``aggregate`` at the run's size and episode length, on ``seeds``): the mean normalised score
     of each round is added to ``progress.csv`` (column ``score``, with ``score_seeds``) and to the learning
-    curve. The harness's rows are kept in ``out/score_curve/``.
+    curve (redrawn unless ``plot`` is False). The harness's rows are kept in ``out/score_curve/``.
 
     Returns:
         The progress rows with ``score``.
@@ -403,7 +404,7 @@ def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: in
 
     out = Path(out)
     with open(out / "progress.csv", newline="") as fh:
-        progress = [{k: (int if k in COUNTS else float)(v) for k, v in row.items() if v != ""}
+        progress = [{k: int(float(v)) if k in COUNTS else float(v) for k, v in row.items() if v != ""}
                     for row in csv.DictReader(fh)]
     settings = json.loads((out / "references.json").read_text())
     names = {int(p["iteration"]): "learned:" + str(out / "checkpoints" / f"iter_{int(p['iteration'])}.pt")
@@ -416,5 +417,34 @@ def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: in
         p["score"] = float(np.mean([r["score"] for r in rows if r["policy"] == names[int(p["iteration"])]]))
         p["score_seeds"] = len(seeds)
     write_progress(out, progress, (*PROGRESS_FIELDS, "score", "score_seeds"))
-    draw_learning_curve(out, progress, {k: settings[k] for k in ("shepherding", "idle")})
+    if plot:
+        draw_learning_curve(out, progress, {k: settings[k] for k in ("shepherding", "idle")})
     return progress
+
+
+def draw_seed_curves(runs: dict[str, str | Path], path: str | Path) -> str:
+    """One figure of the normalised score per round (:func:`score_curve` must have run in each folder)
+    against agent-steps and against wall time, one line per training run (``runs``: label → folder)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from herdsim.scripts.figures import save
+
+    fig, axes = plt.subplots(1, 2, figsize=(7.0, 2.8), layout="constrained")
+    for label, folder in runs.items():
+        with open(Path(folder) / "progress.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        for ax, key in zip(axes, ("agent_steps", "wall_s"), strict=True):
+            ax.plot([float(r[key]) for r in rows], [float(r["score"]) for r in rows], "o-", ms=3, label=label)
+    for ax, xlabel in zip(axes, ("agent-steps", "wall time [s]"), strict=True):
+        for level, style in ((1.0, "--"), (0.0, ":")):
+            ax.axhline(level, ls=style, color="0.3", lw=1)
+        ax.set_xlabel(xlabel, fontsize=7)
+        ax.set_ylabel("normalised score (harness)", fontsize=7)
+        ax.tick_params(labelsize=6)
+    axes[0].legend(fontsize=6)
+    fig.suptitle("bc (DAgger) on aggregate, point masses, n = 20: score per round (1 = shepherding, 0 = idle)",
+                 fontsize=8)
+    return save(fig, Path(path))

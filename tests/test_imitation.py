@@ -70,7 +70,7 @@ def test_smoke_checkpoint_runs_in_the_harness(smoke):
 
 def test_score_curve_scores_every_round_through_the_harness(smoke):
     args, _ = smoke
-    rows = score_curve(args.out, seeds=(0,))
+    rows = score_curve(args.out, seeds=(0,), plot=False)
     assert [r["iteration"] for r in rows] == [0, 1] and all(math.isfinite(r["score"]) for r in rows)
     with open(f"{args.out}/progress.csv", newline="") as fh:
         assert [float(r["score"]) for r in csv.DictReader(fh)] == [r["score"] for r in rows]
