@@ -5,7 +5,9 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
 import time
+from collections.abc import Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -112,7 +114,7 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
         samples = [_sample(core)]
         total, collisions, failed, lost = 0.0, 0, 0, 0
         closest = _closest(core.view().positions, core.alive)
-        with _video_writer(video, options.control_rate_hz / frame_every) as writer:
+        with _video_writer(video, options.control_rate_hz / frame_every) as writer, _one_torch_thread():
             if writer is not None:
                 writer.append(core.render())
             while True:
@@ -156,6 +158,22 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
     row["cost"] = episode_cost(row)
     row.update(idle_cost=math.nan, shepherding_cost=math.nan, score=math.nan)  # the grid's references fill them
     return {name: row[name] for name in ROW_FIELDS}
+
+
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """One torch thread while an episode runs, if torch is loaded: a learned policy's per-step batch (n
+    drones × 41) is too small to split, and on a busy machine torch's thread pool made episodes ~10× slower."""
+    torch = sys.modules.get("torch")
+    if torch is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def _video_writer(path: str | os.PathLike | None, fps: float) -> contextlib.AbstractContextManager:
