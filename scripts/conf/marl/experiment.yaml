@@ -4,7 +4,7 @@ sampling_device: cpu
 train_device: cpu
 buffer_device: cpu
 share_policy_params: true        # one actor for every drone (the exported MLPActor)
-gamma: 0.995                     # 4 s horizon at 50 Hz: aggregating takes ~6 s
+gamma: 0.99
 lr: 0.0003
 clip_grad_val: 5.0
 max_n_frames: 100_000            # set from --total-steps (agent-steps / n)

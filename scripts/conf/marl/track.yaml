@@ -7,6 +7,7 @@ env:
 calibration_worlds: 16
 calibration_steps: 100
 obs_clip: 10.0
-# Rewards times reward_scale for training (BenchMARL's critics have no value normalisation: unscaled, the
-# values of 30 s episodes are ~ -0.6 / (1 - gamma) = -120, and the critic's loss swamps the advantages).
-reward_scale: 0.02
+# Rewards times reward_scale for training (BenchMARL's critics have no value normalisation). 1: the env's
+# rewards. Tried once on MAPPO, n = 20, 17 min: 0.02 with gamma 0.995 scored -1.43 (collisions) against
+# 0.037 for 1 with gamma 0.99 (one seed each; see the README).
+reward_scale: 1.0
