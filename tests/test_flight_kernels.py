@@ -214,7 +214,8 @@ def test_altitude_hold_and_converter_kernel_equals_oracle(n, seed, name):
     np.testing.assert_allclose(rot_d_t.reshape(n, 3, 3), rot_ref.transpose(0, 2, 1), rtol=0, atol=TOL)
     np.testing.assert_allclose(thrust, thrust_ref, rtol=1e-12, atol=TOL)
     ahead = fk.lowest_ahead(qpos, qvel, qpos_adr, dof_adr, 0.04)
-    assert ahead == qpos[qpos_adr + 2].min() + min(qvel[dof_adr + 2].min(), 0.0) * 0.04
+    # to TOL, not bit for bit: LLVM may fuse the kernel's multiply-add (one rounding where numpy does two)
+    assert ahead == pytest.approx(qpos[qpos_adr + 2].min() + min(qvel[dof_adr + 2].min(), 0.0) * 0.04, rel=0, abs=TOL)
 
 
 def oracle_control_step(swarm: QuadrotorSwarm, data: mujoco.MjData, state: dict, acc_xy: np.ndarray,
