@@ -1,8 +1,9 @@
 """``herdsim train --algorithm mappo|ippo|masac``: BenchMARL's multi-agent algorithms on herdsim's tasks.
 
-    herdsim train --algorithm mappo --sizes 20 --total-steps 4000000 --max-minutes 20 \
-        --out results/train_mappo --checkpoint assets/policies/mappo_aggregate.pt
-    herdsim train --algorithm masac --sizes 4 --total-steps 4000 --worlds 8 --eval-seeds 2
+    herdsim train --algorithm mappo --n-drones 20 --total-steps 40000000 --max-minutes 19 \
+        --out results/train_mappo_n20 --checkpoint results/train_mappo_n20/mappo_aggregate.pt
+    herdsim train --algorithm masac --n-drones 4 --worlds 4 --episode-seconds 4 --total-steps 4000 \
+        --eval-seeds 1 --eval-sizes 4
 
 herdsim's tasks enter BenchMARL through its documented extension path ("Creating a new task"):
 :mod:`herdsim.scripts.marl_task` holds the task (a ``TaskClass`` over herdsim's native TorchRL env, group
