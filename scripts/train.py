@@ -250,21 +250,36 @@ class TeamEpisode(BaseParallelWrapper):
 
 def make_vec_env(n: int, copies: int, seeds: list[int], args: Args, alive_bonus: float):
     """``copies`` swarms of ``n`` drones as one SB3 VecEnv with ``n × copies`` slots (not normalised)."""
+    return sb3_vec_env(copies, seeds=seeds, alive_bonus=alive_bonus, team=args.team_episode, backend="pointmass",
+                       task="aggregate", n_drones=n, episode_seconds=args.episode_seconds)
+
+
+def sb3_vec_env(copies: int, *, seed: int = 0, seeds: list[int] | None = None, alive_bonus: float = 0.0,
+                team: bool = True, **config: Any):
+    """``copies`` independent swarms as one Stable-Baselines3 VecEnv with one slot per drone (parameter sharing).
+
+    Each copy is its own :class:`~herdsim.envs.pettingzoo_env.HerdParallelEnv` (``config``: the fields of
+    ``SwarmEnvConfig``) seeded ``seed + i`` (or ``seeds[i]``), in :class:`TeamEpisode` (constant agents, one
+    shared episode end) and SuperSuit's ``pettingzoo_env_to_vec_env_v1``. SuperSuit's own
+    ``concat_vec_envs_v1`` copies one env, generator and all, so its copies fly the same episodes forever.
+    """
     import supersuit as ss
     from supersuit.vector import ConcatVecEnv
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
     from herdsim.envs.pettingzoo_env import HerdParallelEnv
 
-    def factory(seed: int):
+    seeds = [seed + i for i in range(copies)] if seeds is None else list(seeds)
+    if isinstance(copies, bool) or not isinstance(copies, int) or copies < 1 or len(seeds) != copies:
+        raise ValueError(f"copies = {copies!r} is invalid: give a whole number >= 1 (and as many seeds)")
+
+    def factory(copy_seed: int):
         def make():
-            penv = HerdParallelEnv(backend="pointmass", task="aggregate", n_drones=n,
-                                   episode_seconds=args.episode_seconds, seed=seed)
-            return ss.pettingzoo_env_to_vec_env_v1(TeamEpisode(penv, alive_bonus, args.team_episode))
+            penv = HerdParallelEnv(**config, seed=copy_seed)
+            return ss.pettingzoo_env_to_vec_env_v1(TeamEpisode(penv, alive_bonus, team))
         return make
 
-    # ConcatVecEnv of distinct factories (concat_vec_envs_v1 would copy one env, seed and all)
-    return SB3VecEnvWrapper(ConcatVecEnv([factory(seed) for seed in seeds]))
+    return SB3VecEnvWrapper(ConcatVecEnv([factory(s) for s in seeds]))
 
 
 def default_alive_bonus() -> float:

@@ -9,22 +9,19 @@ from herdsim.envs import parallel_env
 
 
 def test_stable_baselines3_ppo_with_supersuit_parameter_sharing():
-    """The README's SB3 example, its env exactly as written (10 drones, default 30 s episodes, TeamEpisode,
-    four copies), trained until drones have been lost and the swarms reset.
+    """The README's SB3 example, its env exactly as written (10 drones, default 30 s episodes, four copies
+    seeded 0-3 in TeamEpisode), trained until drones have been lost and the swarms reset; the copies differ.
 
     Differs: PPO gets ``n_steps=512, batch_size=1024, n_epochs=1`` and ``total_timesteps`` one rollout
     (4 × 10 × 512 agent steps) instead of SB3's defaults and 100 000 steps: the README's call trains 10 epochs
     over two rollouts of 81 920 samples, more than 3.5 CPU-minutes here. ``torch.manual_seed(0)`` makes the
-    untrained policy, hence its losses, the same on every run (SuperSuit's vector env takes no ``seed``).
-    (Without ``TeamEpisode`` this pipeline stops at the first lost drone: SuperSuit's vector env needs a
-    constant agent set.)
+    untrained policy, hence its losses, the same on every run.
     """
-    ss = pytest.importorskip("supersuit")
     sb3 = pytest.importorskip("stable_baselines3")
     torch = pytest.importorskip("torch")
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from herdsim.scripts.train import TeamEpisode
+    from herdsim.scripts.train import sb3_vec_env
 
     class Episodes(BaseCallback):
         def __init__(self) -> None:
@@ -36,11 +33,10 @@ def test_stable_baselines3_ppo_with_supersuit_parameter_sharing():
             return True
 
     # --- as in the README ---
-    penv = parallel_env(backend="pointmass", n_drones=10, task="aggregate", seed=0)
-    penv = TeamEpisode(penv, alive_bonus=0.0, team=True)
-    vec = ss.pettingzoo_env_to_vec_env_v1(penv)
-    vec = ss.concat_vec_envs_v1(vec, 4, num_cpus=0, base_class="stable_baselines3")
+    vec = sb3_vec_env(copies=4, seed=0, backend="pointmass", n_drones=10, task="aggregate")  # copy i: seed 0 + i
     # --- reduced (see the docstring) ---
+    starts = vec.reset().reshape(4, 10, -1)
+    assert all(not np.allclose(starts[0], starts[k]) for k in range(1, 4)), "the copies start identical"
     torch.manual_seed(0)
     model = sb3.PPO("MlpPolicy", vec, device="cpu", n_steps=512, batch_size=1024, n_epochs=1)
     episodes = Episodes()
