@@ -1,13 +1,13 @@
-"""herdsim.envs: backends (point-mass, MuJoCo), scenarios, tasks, metrics, environments, rendering."""
+"""herdsim.envs: backends (point-mass, MuJoCo), scenarios, tasks, metrics, environments, rendering.
 
-from herdsim.envs.render.rendering import ensure_gl_backend
+Importing it registers the Gymnasium ids and nothing else; the OpenGL backend is chosen at the first render
+(:mod:`herdsim.envs.render.rendering`).
+"""
 
-ensure_gl_backend()  # before anything imports mujoco: MuJoCo reads MUJOCO_GL when it is first imported
-
-from herdsim.envs.benchmark.tasks import TASKS  # noqa: E402
-from herdsim.envs.gym_env import HerdGymEnv, register_envs  # noqa: E402
-from herdsim.envs.pettingzoo_env import HerdParallelEnv, env, parallel_env  # noqa: E402
-from herdsim.envs.swarm_env import SwarmEnvConfig  # noqa: E402
+from herdsim.envs.benchmark.tasks import TASKS
+from herdsim.envs.gym_env import HerdGymEnv, register_envs
+from herdsim.envs.pettingzoo_env import HerdParallelEnv, env, parallel_env
+from herdsim.envs.swarm_env import SwarmEnvConfig
 
 register_envs()
 

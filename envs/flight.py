@@ -35,9 +35,8 @@ Robustness (all optional) maps onto the core's one robustness config: ``faults``
 ``sensing``) → ``SwarmEnvConfig.failures/comms/sensing``, ``wind`` and ``vehicles`` → the same fields. A drone
 failing at ``t_f`` has its motors cut (it falls) and leaves the negotiation, which the survivors go on.
 Random draws (failing drones, packet fates, noise, gusts, vehicles) come from the episode's generator
-(seeded by ``seed``); the ``seed`` fields of ``FaultConfig``, ``WindConfig`` and ``VehicleRandomization``
-are not used by a flight. Metrics, collisions and the crash count cover the drones that have not failed;
-``failed`` counts the others.
+(seeded by ``seed``, the flight's only seed). Metrics, collisions and the crash count cover the drones that
+have not failed; ``failed`` counts the others.
 """
 
 from __future__ import annotations

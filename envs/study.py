@@ -24,6 +24,7 @@ from herdsim.controllers.shepherding import ShepherdingController
 from herdsim.envs.benchmark import metrics
 from herdsim.envs.benchmark.scenarios import Scenario, StraightThenCircle
 from herdsim.envs.io import write_npz
+from herdsim.envs.swarm_env import check_seed
 
 if TYPE_CHECKING:
     from herdsim.envs.benchmark.faults import FaultConfig
@@ -175,6 +176,7 @@ def simulate(
     initialise: bool = False,
     progress: Callable[[int, int], None] | None = None,
     faults: FaultConfig | None = None,
+    seed: int | None = 0,
 ) -> Trajectory:
     """Run ``controller`` on ``scenario`` with the point-mass backend, through the one swarm core.
 
@@ -197,9 +199,11 @@ def simulate(
             ``ValueError`` with ``init_time = 0`` or for a law without negotiation.
         progress: called as ``progress(step, total_steps)`` after each step.
         faults: failures, network and sensing faults (:mod:`herdsim.envs.benchmark.faults`), as the core's robustness
-            fields (:meth:`FaultConfig.env_fields`), drawn from ``faults.rng()``. A failed robot is frozen
+            fields (:meth:`FaultConfig.env_fields`), drawn from the episode's generator. A failed robot is frozen
             and leaves the graphs and the negotiation at the end of the first control step that ends at or
             after its failure time.
+        seed: seed of the episode's one generator (integer ≥ 0, or None for fresh entropy), split by the core
+            into the failure, radio and sensing streams; the paper's ideal runs draw nothing from it.
 
     Returns:
         The recorded :class:`Trajectory`.
@@ -207,6 +211,8 @@ def simulate(
     from herdsim.envs.core import SingleWorldCore
 
     check_range("simulate", "record_every", record_every, 1)
+    if seed is not None:
+        check_seed("simulate(seed)", seed)
     duration = scenario.duration if duration is None else duration
     check_range("simulate", "duration", duration, 0.0, low_open=True)
     if isinstance(controller, str):
@@ -216,7 +222,7 @@ def simulate(
     config = study_config(scenario, policy, duration=duration, dt=dt, initialise=initialise, faults=faults,
                           negotiation=gains)
     core = SingleWorldCore(config)
-    obs, _ = core.reset(np.random.default_rng(0) if faults is None else faults.rng())
+    obs, _ = core.reset(np.random.default_rng(seed))
     view = core.view()
     policy.reset(view)
     negotiates = isinstance(policy, ShepherdingPolicy)  # the baselines have no estimates or roles to record

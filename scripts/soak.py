@@ -68,7 +68,7 @@ def soak_config(n: int, seconds: float, window: float, wind: float, seed: int, s
     check_range("soak", "window", window, 0.0, low_open=True)
     check_range("soak", "sample_every", sample_every, 0.0, low_open=True)
     check_range("soak", "wind", wind, 0.0)
-    wind_config = None if wind == 0.0 else WindConfig(mean=(wind, 0.0, 0.0), gust_sigma=(0.5, 0.5, 0.25), seed=seed)
+    wind_config = None if wind == 0.0 else WindConfig(mean=(wind, 0.0, 0.0), gust_sigma=(0.5, 0.5, 0.25))
     return MissionConfig(n_drones=n, flight="aggregate", seconds=seconds, seed=seed, wind=wind_config)
 
 

@@ -3,8 +3,6 @@
 import numpy as np
 import pytest
 
-import herdsim.envs  # noqa: F401  (picks MUJOCO_GL before any test module imports mujoco)
-
 
 def hex_lattice(rings: int, spacing: float, rotation: float = 0.0) -> np.ndarray:
     """Hexagonal lattice disc: the centre plus ``rings`` rings, ``(1 + 3 rings (rings + 1), 2)`` points."""

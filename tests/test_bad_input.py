@@ -276,7 +276,6 @@ CONFIGS = [
     (lambda: WindConfig(gust_sigma=(-1.0, 0.0, 0.0)), "WindConfig.gust_sigma[x] = -1.0", "[0.0, inf)"),
     (lambda: WindConfig(gust_time_constant=0.0), "WindConfig.gust_time_constant = 0.0", "(0.0, inf)"),
     (lambda: WindConfig(correlation=1.5), "WindConfig.correlation = 1.5", "[0.0, 1.0]"),
-    (lambda: WindConfig(seed=-1), "WindConfig.seed = -1", ">= 0"),
     (lambda: VehicleRandomization(mass=(1.1, 0.9)), "VehicleRandomization.mass[1] = 0.9", "[1.1, inf)"),
     (lambda: VehicleRandomization(thrust=(0.0, 1.0)), "VehicleRandomization.thrust[0] = 0.0", "(0.0, inf)"),
     (lambda: VehicleRandomization(inertia=1.0), "VehicleRandomization.inertia = 1.0", "(low, high)"),

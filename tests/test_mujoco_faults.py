@@ -29,7 +29,7 @@ def hovering(n: int, altitude: float = 20.0, spacing: float = 5.0, **flight) -> 
 def failure_flight():
     """50 drones aggregating at 20 m; 10 % (5 random drones) lose their motors at 15 s; 30 s in all."""
     config = MissionConfig(flight="aggregate", seconds=30.0,
-                           faults=FaultConfig(failure_fraction=0.1, failure_time=FAIL_AT, seed=1))
+                           faults=FaultConfig(failure_fraction=0.1, failure_time=FAIL_AT))
     mission = FlightMission(config)
     return mission, mission.run()
 
@@ -152,7 +152,7 @@ def test_gust_correlation_between_drones():
 
 def test_shepherding_swarm_holds_together_in_wind_and_gusts():
     """2 m/s wind (0.7 N drag) with 1 m/s gusts (τ = 2 s), independent per drone, 50 drones for 30 s."""
-    wind = WindConfig(mean=(2.0, 0.0, 0.0), gust_sigma=(1.0, 1.0, 0.5), gust_time_constant=2.0, seed=3)
+    wind = WindConfig(mean=(2.0, 0.0, 0.0), gust_sigma=(1.0, 1.0, 0.5), gust_time_constant=2.0)
     mission = FlightMission(MissionConfig(flight="aggregate", seconds=30.0, wind=wind))
     log = mission.run()
     s = log.summary

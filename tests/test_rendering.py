@@ -6,25 +6,23 @@ import os
 import subprocess
 import sys
 import textwrap
+import types
 
-from herdsim.envs.render.rendering import ensure_gl_backend
+import mujoco
+import numpy as np
+import pytest
 
-ensure_gl_backend()  # before mujoco's first import in this process (herdsim.envs also does it)
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from herdsim.envs.render import rendering  # noqa: E402
-from herdsim.envs.render.rendering import (  # noqa: E402
+from herdsim.envs.render import rendering
+from herdsim.envs.render.rendering import (
     BACKENDS,
     RenderingUnavailableError,
     SwarmRenderer,
+    mujoco_renderer,
     probe_gl_backend,
     select_gl_backend,
     tracking_camera,
 )
-from herdsim.envs.render.video import FrameClock, VideoWriter, read_video  # noqa: E402
+from herdsim.envs.render.video import FrameClock, VideoWriter, read_video
 
 W, H = 320, 240
 COLOURS = ["1 0 0 1", "0 1 0 1", "0 0 1 1", "1 1 0 1", "0 1 1 1", "1 0 1 1"]
@@ -187,7 +185,7 @@ def test_tracking_camera_keeps_fifty_bodies_spread_over_30_m_in_frame():
     np.testing.assert_allclose(camera.lookat, (bodies.min(axis=0) + bodies.max(axis=0)) / 2)
     np.testing.assert_allclose(camera.lookat[:2], [12.0, -20.0])
     model.vis.quality.offsamples = 0  # segmentation ids must not be blended by multisampling
-    seg_renderer = mujoco.Renderer(model, H, W)
+    seg_renderer = mujoco_renderer(model, H, W)
     try:
         seg_renderer.enable_segmentation_rendering()
         seg_renderer.update_scene(data, camera)
@@ -224,6 +222,7 @@ def test_tracking_camera_rejects_bad_positions():
 
 def test_no_backend_error_names_packages_pyopengl_and_mujoco_gl(monkeypatch):
     monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(rendering, "_CHOSEN", [])  # a process that has not rendered yet
     monkeypatch.setitem(rendering._PROBES, "egl", lambda: "libEGL.so.1 could not be loaded")
     monkeypatch.setitem(rendering._PROBES, "osmesa", lambda: "libOSMesa.so.8 could not be loaded")
     with pytest.raises(RenderingUnavailableError) as info:
@@ -233,20 +232,28 @@ def test_no_backend_error_names_packages_pyopengl_and_mujoco_gl(monkeypatch):
                    "apt-get install libosmesa6", "pip install pyopengl", "MUJOCO_GL=egl", "MUJOCO_GL=osmesa",
                    "egl: libEGL.so.1 could not be loaded", "osmesa: libOSMesa.so.8 could not be loaded"):
         assert needle in message
-    # At import time the same failure must not raise (physics-only use) and must leave MUJOCO_GL unset.
-    monkeypatch.delitem(sys.modules, "mujoco")
-    assert rendering.ensure_gl_backend() is None
-    assert "MUJOCO_GL" not in os.environ
+    # A renderer raises the same error, and nothing is chosen or written to the environment.
+    model = mujoco.MjModel.from_xml_string("<mujoco/>")
+    with pytest.raises(RenderingUnavailableError, match="apt-get install libosmesa6"):
+        SwarmRenderer(model, 64, 48, camera=-1)
+    assert rendering.active_gl_backend() is None and "MUJOCO_GL" not in os.environ
 
 
-def test_falls_back_from_egl_to_osmesa_and_sets_both_variables(monkeypatch):
+class _FakeContext:
+    """Stands in for a backend's ``GLContext`` class."""
+
+
+def test_first_render_falls_back_from_egl_to_osmesa_and_sets_mujoco_gl(monkeypatch):
     monkeypatch.delenv("MUJOCO_GL", raising=False)
-    monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
-    monkeypatch.delitem(sys.modules, "mujoco")  # pretend mujoco is not imported yet
-    monkeypatch.setitem(rendering._PROBES, "egl", lambda: "no EGL device")
-    monkeypatch.setitem(rendering._PROBES, "osmesa", lambda: None)
-    assert rendering.ensure_gl_backend() == "osmesa"
-    assert os.environ["MUJOCO_GL"] == "osmesa" and os.environ["PYOPENGL_PLATFORM"] == "osmesa"
+    monkeypatch.setattr(rendering, "_CHOSEN", [])
+    monkeypatch.setitem(sys.modules, "fake_osmesa", types.SimpleNamespace(GLContext=_FakeContext))
+    monkeypatch.setitem(rendering._HEADLESS_CONTEXTS, "osmesa", "fake_osmesa")
+    probes = []
+    monkeypatch.setitem(rendering._PROBES, "egl", lambda: probes.append("egl") or "no EGL device")
+    monkeypatch.setitem(rendering._PROBES, "osmesa", lambda: probes.append("osmesa"))
+    assert rendering._choose_gl_context() == ("osmesa", _FakeContext)
+    assert os.environ["MUJOCO_GL"] == "osmesa" and rendering.active_gl_backend() == "osmesa"
+    assert rendering._choose_gl_context() == ("osmesa", _FakeContext) and probes == ["egl", "osmesa"]  # once
 
 
 def test_user_mujoco_gl_wins_without_probing(monkeypatch):
@@ -257,14 +264,6 @@ def test_user_mujoco_gl_wins_without_probing(monkeypatch):
     monkeypatch.setitem(rendering._PROBES, "egl", fail)
     monkeypatch.setitem(rendering._PROBES, "osmesa", fail)
     assert select_gl_backend() == "osmesa"
-    assert rendering.ensure_gl_backend() == "osmesa"
-
-
-def test_ensure_does_nothing_once_mujoco_is_imported(monkeypatch):
-    monkeypatch.delenv("MUJOCO_GL", raising=False)
-    monkeypatch.setitem(rendering._PROBES, "egl", lambda: None)
-    assert rendering.ensure_gl_backend() is None
-    assert "MUJOCO_GL" not in os.environ
 
 
 def test_probe_rejects_unknown_backend():
@@ -281,20 +280,22 @@ def _python(code: str, env_update: dict[str, str]) -> subprocess.CompletedProces
 
 
 _RENDER_ONE = """
-    from herdsim.envs.render.rendering import SwarmRenderer, active_gl_backend, ensure_gl_backend
-    chosen = ensure_gl_backend()
+    import os
+    import herdsim.envs
+    from herdsim.envs.render.rendering import SwarmRenderer, active_gl_backend
+    assert active_gl_backend() is None and "MUJOCO_GL" not in os.environ or os.environ["MUJOCO_GL"]
     import mujoco
     m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><light pos="0 0 3"/>'
         '<geom type="plane" size="2 2 .1"/><geom type="box" size=".3 .3 .3" pos="0 0 .3" rgba="1 0 0 1"/>'
         '</worldbody></mujoco>')
     d = mujoco.MjData(m); mujoco.mj_forward(m, d)
     with SwarmRenderer(m, 64, 48, camera=-1) as r:
-        print(chosen, active_gl_backend(), round(float(r.render(d).std()), 1))
+        print(os.environ["MUJOCO_GL"], active_gl_backend(), round(float(r.render(d).std()), 1))
     left_open = SwarmRenderer(m, 64, 48, camera=-1)  # freed at exit without noise
 """
 
 
-def test_backend_is_chosen_before_mujoco_import_in_a_fresh_process():
+def test_backend_is_chosen_at_the_first_render_in_a_fresh_process():
     if all(probe_gl_backend(b) is not None for b in BACKENDS):
         pytest.skip("no headless OpenGL backend on this machine")
     out = _python(_RENDER_ONE, {})
@@ -315,13 +316,14 @@ def test_each_available_backend_renders(backend):
     assert "Exception ignored" not in out.stderr, out.stderr
 
 
-def test_mujoco_imported_first_gives_a_fix_it_error():
+def test_mujoco_and_dm_control_imported_first_still_render():
+    """mujoco bound GLFW at import (no display); the first render still picks a headless backend."""
     if all(probe_gl_backend(b) is not None for b in BACKENDS):
         pytest.skip("no headless OpenGL backend on this machine")
-    out = _python("import mujoco\n" + textwrap.dedent(_RENDER_ONE), {})
-    assert out.returncode != 0
-    assert "RenderingUnavailableError" in out.stderr
-    assert "mujoco was imported before one was chosen" in out.stderr and "MUJOCO_GL=" in out.stderr
+    out = _python("import mujoco, dm_control.mjcf\n" + textwrap.dedent(_RENDER_ONE), {})
+    assert out.returncode == 0, out.stderr
+    chosen, active, std = out.stdout.split()
+    assert chosen == active == next(b for b in BACKENDS if probe_gl_backend(b) is None) and float(std) > 10
 
 
 # --- video ----------------------------------------------------------------------------------------------

@@ -171,7 +171,7 @@ def test_shepherding_with_packet_loss_stays_one_swarm_in_closed_loop():
     """Case 3 (n = 100) with 20 % loss: one component throughout 30 s, estimates agree to 1 mm, within
     0.2 m of the initial centroid (the loss-free closed-loop bounds of test_paper_claims)."""
     traj = simulate(make_scenario("case3", seed=0), ShepherdingController(), duration=30.0, record_every=100,
-                    faults=FaultConfig(comms=CommsParams(loss=0.2), seed=1))
+                    faults=FaultConfig(comms=CommsParams(loss=0.2)), seed=1)
     assert np.all(traj.metrics["components"] == 1)
     assert consensus_error(traj.p_hat[-1]) < 1e-3
     assert traj.metrics["negotiation_pos_error"][-1] < 0.2
@@ -187,8 +187,8 @@ def test_ten_percent_of_drones_failing_mid_flight_leave_one_swarm():
     """Case 3 (n = 100): 10 random robots removed at t = 20 s. The 90 survivors stay one component to
     60 s, re-negotiate to one centre (1 mm) and stay compact; the failed robots stay where they failed."""
     scenario = make_scenario("case3", seed=0)
-    faults = FaultConfig(failure_fraction=0.1, failure_time=20.0, seed=1)
-    traj = simulate(scenario, ShepherdingController(), duration=60.0, record_every=100, faults=faults)
+    faults = FaultConfig(failure_fraction=0.1, failure_time=20.0)
+    traj = simulate(scenario, ShepherdingController(), duration=60.0, record_every=100, faults=faults, seed=1)
     failed = ~traj.alive[-1]
     assert failed.sum() == 10
     after = traj.times >= 20.0 - 1e-9
@@ -242,8 +242,8 @@ def test_failure_schedule_is_plain_data():
 
 
 def test_trajectory_with_failures_round_trips(tmp_path):
-    faults = FaultConfig(failures=FailureSchedule.at(0.5, [1]), comms=CommsParams(loss=0.1), seed=2)
-    traj = simulate(make_scenario("case1", seed=0), ShepherdingController(), duration=1.0, faults=faults)
+    faults = FaultConfig(failures=FailureSchedule.at(0.5, [1]), comms=CommsParams(loss=0.1))
+    traj = simulate(make_scenario("case1", seed=0), ShepherdingController(), duration=1.0, faults=faults, seed=2)
     traj.save(tmp_path / "t.npz")
     back = Trajectory.load(tmp_path / "t.npz")
     np.testing.assert_array_equal(back.alive, traj.alive)
@@ -313,7 +313,7 @@ def test_shepherding_tolerates_moderate_sensing_noise():
     sensing = SensingParams(position_noise=0.1, velocity_noise=0.1, self_position_noise=0.1,
                             self_velocity_noise=0.1)
     traj = simulate(make_scenario("case1", seed=0), ShepherdingController(), duration=30.0, record_every=100,
-                    faults=FaultConfig(sensing=sensing, seed=4))
+                    faults=FaultConfig(sensing=sensing), seed=4)
     assert np.all(traj.metrics["components"] == 1)
     assert traj.metrics["min_distance"][-1] > 1.5
 
@@ -339,7 +339,7 @@ def test_shepherding_tolerates_moderate_sensing_noise():
         (lambda: SensingParams(field_of_view=7.0), "SensingParams.field_of_view"),
         (lambda: FaultConfig(failure_fraction=1.0), "FaultConfig.failure_fraction"),
         (lambda: FaultConfig(failure_time=-1.0), "FaultConfig.failure_time"),
-        (lambda: FaultConfig(seed=-1), "FaultConfig.seed"),
+        (lambda: simulate(make_scenario("case1", seed=0), "shepherding", duration=0.1, seed=-1), "simulate\\(seed\\)"),
         (lambda: FaultConfig(failures=FailureSchedule(), failure_fraction=0.1), "FaultConfig.failures"),
         (lambda: FaultConfig(comms=0.2), "FaultConfig.comms"),
         (lambda: FailureEvent(-1.0, (0,)), "FailureEvent.time"),

@@ -123,7 +123,7 @@ def test_initialise_is_one_option_and_zero_time_is_an_error():
 
 
 def test_faults_are_core_fields_not_patched_into_the_controller():
-    faults = FaultConfig(failures=FailureSchedule.at(0.5, [2]), comms=CommsParams(loss=0.2), seed=1)
+    faults = FaultConfig(failures=FailureSchedule.at(0.5, [2]), comms=CommsParams(loss=0.2))
     fields = faults.env_fields()
     assert fields["failures"] is faults.failures and fields["comms"] is faults.comms and fields["sensing"] is None
     assert FaultConfig().env_fields() == {"failures": None, "comms": None, "sensing": None}

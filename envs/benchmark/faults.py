@@ -6,11 +6,12 @@ the same drawn per episode (a fraction of the robots, chosen from the episode's 
 a schedule through ``schedule(n, rng)``, which is how the core takes them (``SwarmEnvConfig.failures``).
 :class:`FaultConfig` bundles a schedule (or a random fraction resolved per episode) with
 :class:`~herdsim.controllers.comms.CommsParams` and :class:`~herdsim.controllers.sensing.SensingParams`
-and a seed, prints itself for result tables, and maps onto the core's robustness fields
-(:meth:`FaultConfig.env_fields`; nothing is patched into a controller)::
+, prints itself for result tables, and maps onto the core's robustness fields
+(:meth:`FaultConfig.env_fields`; nothing is patched into a controller). It holds no seed: every draw
+(failing robots, packet fates, noise) comes from the episode's one generator, seeded by the runner::
 
-    faults = FaultConfig(failure_fraction=0.1, failure_time=20.0, comms=CommsParams(loss=0.2), seed=3)
-    traj = simulate(make_scenario("case3", seed=0), make_controller("shepherding"), faults=faults)
+    faults = FaultConfig(failure_fraction=0.1, failure_time=20.0, comms=CommsParams(loss=0.2))
+    traj = simulate(make_scenario("case3", seed=0), make_controller("shepherding"), faults=faults, seed=3)
 """
 
 from __future__ import annotations
@@ -152,7 +153,7 @@ class FaultConfig:
     """Everything that departs from the paper's ideal setting, for one run (all optional).
 
     Give failures either as an explicit ``failures`` schedule or as ``failure_fraction`` of the robots
-    (chosen per episode from ``seed``) failing at ``failure_time``.
+    (chosen from the episode's generator) failing at ``failure_time``.
     """
 
     failures: FailureSchedule | None = None
@@ -165,8 +166,6 @@ class FaultConfig:
     """Message model of the negotiation protocol (None: the paper's ideal network)."""
     sensing: SensingParams | None = None
     """Sensing noise and field of view (None: exact sensing)."""
-    seed: int = 0
-    """Seed of the generator behind every random draw of the run (failures, losses, noise)."""
 
     def __post_init__(self) -> None:
         owner = "FaultConfig"
@@ -180,12 +179,6 @@ class FaultConfig:
             raise ValueError(f"{owner}.comms = {self.comms!r} is invalid: it must be a CommsParams")
         if self.sensing is not None and not isinstance(self.sensing, SensingParams):
             raise ValueError(f"{owner}.sensing = {self.sensing!r} is invalid: it must be a SensingParams")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"{owner}.seed = {self.seed!r} is invalid: it must be an integer >= 0")
-
-    def rng(self) -> np.random.Generator:
-        """A fresh generator from ``seed`` (one per run)."""
-        return np.random.default_rng(self.seed)
 
     @property
     def failure_spec(self) -> FailureSchedule | RandomFailures:
@@ -202,7 +195,7 @@ class FaultConfig:
         """These faults as the core's robustness fields, ``SwarmEnvConfig(**faults.env_fields(), ...)``:
         ``failures`` (the schedule or :class:`RandomFailures`; None when nobody fails), ``comms`` and
         ``sensing`` (None where ideal: loss 0, no delay, exact sensing give the paper's results exactly).
-        The episode's generator is :meth:`rng`, given to the core's reset."""
+        The random draws come from the generator given to the core's reset."""
         failing = self.failures is not None or self.failure_fraction > 0.0
         return {
             "failures": self.failure_spec if failing else None,
@@ -226,5 +219,4 @@ class FaultConfig:
             "self_position_noise_m": sensing.self_position_noise,
             "self_velocity_noise_mps": sensing.self_velocity_noise,
             "field_of_view_deg": round(math.degrees(sensing.field_of_view), 6),
-            "seed": int(self.seed),
         }

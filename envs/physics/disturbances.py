@@ -20,7 +20,7 @@ them into the swarm's own model copy and rotor model, while the flight stack kee
     swarm.external_force = wind.force(swarm.velocities())    # then swarm.step_...; wind.step()
     apply_vehicles(swarm, VehicleRandomization(mass=(0.95, 1.05)).sample(50, rng))
 
-All randomness comes from the generator passed in (``seed`` fields give one for a whole flight).
+All randomness comes from the generator passed in (the episode's; no config here holds a seed).
 """
 
 from __future__ import annotations
@@ -61,11 +61,6 @@ def _interval(owner: str, name: str, value: object) -> tuple[float, float]:
     return low, high
 
 
-def _seed(owner: str, seed: object) -> None:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"{owner}.seed = {seed!r} is invalid: it must be an integer >= 0")
-
-
 # --- wind ----------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class WindConfig:
@@ -81,8 +76,6 @@ class WindConfig:
     """Correlation in [0, 1] between two drones' gusts (0: independent per drone; 1: one gust for all)."""
     drag_coefficient: float = 0.35
     """c of the force F = c (w − v) (N·s/m; ≈ rotor drag of the 1.3 kg quadrotor: 2 m/s gives 0.7 N)."""
-    seed: int = 0
-    """Seed of the gust generator of a flight (``FlightMission``); environments use the episode's generator."""
 
     def __post_init__(self) -> None:
         owner = "WindConfig"
@@ -91,11 +84,6 @@ class WindConfig:
         check_range(owner, "gust_time_constant", self.gust_time_constant, 0.0, low_open=True)
         check_range(owner, "correlation", self.correlation, 0.0, 1.0)
         check_range(owner, "drag_coefficient", self.drag_coefficient, 0.0)
-        _seed(owner, self.seed)
-
-    def rng(self) -> np.random.Generator:
-        """A fresh generator from ``seed``."""
-        return np.random.default_rng(self.seed)
 
 
 def ou_decay(dt: float, tau: float) -> tuple[float, float]:
@@ -193,18 +181,11 @@ class VehicleRandomization:
     """Thrust-constant scale, drawn per rotor (the rotors of one drone differ; yaw torque scales with it)."""
     motor_time_constant: tuple[float, float] = (1.0, 1.0)
     """Scale of the first-order motor lag τ, per drone."""
-    seed: int = 0
-    """Seed of the draw of a flight (``FlightMission``); environments use the episode's generator."""
 
     def __post_init__(self) -> None:
         owner = "VehicleRandomization"
         for name in ("mass", "inertia", "thrust", "motor_time_constant"):
             object.__setattr__(self, name, _interval(owner, name, getattr(self, name)))
-        _seed(owner, self.seed)
-
-    def rng(self) -> np.random.Generator:
-        """A fresh generator from ``seed``."""
-        return np.random.default_rng(self.seed)
 
     def sample(self, n: int, rng: np.random.Generator) -> VehicleSample:
         """Scale factors for ``n`` drones, uniform in each range."""

@@ -62,13 +62,17 @@ import logging
 import marshal
 import math
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
-from dm_control import mjcf
 from lxml import etree
+
+with warnings.catch_warnings():  # dm_control probes GLFW at import; herdsim renders through its own backend
+    warnings.filterwarnings("ignore", module="glfw")
+    from dm_control import mjcf
 
 from herdsim.assets import asset_path
 from herdsim.controllers import flight_kernels

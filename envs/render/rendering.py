@@ -1,17 +1,13 @@
 """Headless offscreen rendering of MuJoCo swarm scenes.
 
-MuJoCo reads ``MUJOCO_GL`` once, when ``mujoco`` is first imported, so the OpenGL backend must be chosen
-before that import. :func:`ensure_gl_backend` does it without importing mujoco (this module imports mujoco
-only inside the functions that render); ``herdsim.envs`` calls it first thing::
+The OpenGL backend is chosen at the first render, not at import: importing herdsim (or mujoco, or
+dm_control) first is fine. A user-set ``MUJOCO_GL`` always wins. Otherwise EGL is tried first (the NVIDIA
+driver on a GPU, Mesa's software device on a CPU), then OSMesa; each is probed by loading its library
+through ``ctypes`` and creating (then destroying) a real context: about 0.1 s for Mesa EGL, 5 ms for
+OSMesa. The chosen backend's ``GLContext`` is given to ``mujoco.Renderer`` whatever mujoco bound when it
+was imported, and is written to ``MUJOCO_GL`` / ``PYOPENGL_PLATFORM`` so child processes agree.
 
-    from herdsim.envs.render.rendering import ensure_gl_backend
-    ensure_gl_backend()          # before anything imports mujoco
-
-A user-set ``MUJOCO_GL`` always wins. Otherwise EGL is tried first (the NVIDIA driver on a GPU, Mesa's
-software device on a CPU), then OSMesa; each is probed by loading its library through ``ctypes`` and
-creating (then destroying) a real context: about 0.1 s for Mesa EGL, 5 ms for OSMesa.
-
-Rendering itself::
+Rendering::
 
     with SwarmRenderer(model, 640, 480, camera="chase") as renderer:
         rgb = renderer.render(data)                                   # (480, 640, 3) uint8
@@ -28,7 +24,6 @@ import importlib.util
 import logging
 import math
 import os
-import sys
 import time
 import weakref
 from collections.abc import Callable, Iterator, Sequence
@@ -237,58 +232,84 @@ def select_gl_backend() -> str:
     )
 
 
-def ensure_gl_backend() -> str | None:
-    """Set ``MUJOCO_GL`` (and ``PYOPENGL_PLATFORM``) before mujoco is imported; never raises.
+_HEADLESS_CONTEXTS = {"egl": "mujoco.egl", "osmesa": "mujoco.osmesa"}
+"""Module of mujoco's ``GLContext`` class for each headless backend."""
 
-    Leaves a user-set ``MUJOCO_GL`` alone, and does nothing once mujoco is imported (too late: mujoco
-    has already bound its GL context class; :class:`SwarmRenderer` then explains how to fix it).
-    Physics-only use must not fail on a machine without OpenGL, so a failed probe only logs; the
-    error is raised when a renderer is created.
+_CHOSEN: list[tuple[str, type | None]] = []
+"""The process's backend and its ``GLContext`` class (None: the class mujoco bound), once chosen."""
 
-    Returns:
-        The backend now in ``MUJOCO_GL``, or None if none was set.
+
+def _choose_gl_context() -> tuple[str, type | None]:
+    """The backend and ``GLContext`` class every renderer of this process uses, chosen on the first call.
+
+    Raises:
+        RenderingUnavailableError: no backend works, or PyOpenGL was already imported for another
+            platform (the message says what to set).
     """
-    user = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if user:
-        return user
-    if "mujoco" in sys.modules:
-        _LOG.debug("mujoco was imported before a GL backend was chosen; MUJOCO_GL left unset")
-        return None
-    try:
-        backend = select_gl_backend()
-    except RenderingUnavailableError as err:
-        _LOG.debug("no headless GL backend: %s", err)
-        return None
-    os.environ["MUJOCO_GL"] = backend
-    os.environ.setdefault("PYOPENGL_PLATFORM", backend)
-    return backend
+    if _CHOSEN:
+        return _CHOSEN[0]
+    backend = select_gl_backend()
+    context_class = None
+    if backend in _HEADLESS_CONTEXTS:
+        try:
+            context_class = importlib.import_module(_HEADLESS_CONTEXTS[backend]).GLContext
+        except (ImportError, AttributeError, OSError) as err:
+            raise RenderingUnavailableError(_context_failure_message(err, backend)) from err
+    os.environ.setdefault("MUJOCO_GL", backend)  # the same backend in child processes (video workers)
+    _CHOSEN.append((backend, context_class))
+    return _CHOSEN[0]
 
 
 def active_gl_backend() -> str | None:
-    """The backend the imported mujoco bound (``"egl"``, ``"osmesa"``, ``"glfw"``, ...), or None.
+    """The backend herdsim's renderers use in this process (``"egl"``, ``"osmesa"``, ...), or None before
+    the first renderer."""
+    return _CHOSEN[0][0] if _CHOSEN else None
 
-    None when mujoco is not imported yet or has no usable GL context class.
+
+@contextlib.contextmanager
+def _mujoco_gl_context(context_class: type | None) -> Iterator[None]:
+    """Make ``mujoco.Renderer`` create a ``context_class`` context (None: the class mujoco bound)."""
+    from mujoco.rendering.classic import gl_context
+
+    if context_class is None:
+        yield
+        return
+    saved = getattr(gl_context, "GLContext", None)
+    gl_context.GLContext = context_class
+    try:
+        yield
+    finally:
+        gl_context.GLContext = saved
+
+
+def mujoco_renderer(model: mujoco.MjModel, height: int, width: int, **kwargs: object) -> mujoco.Renderer:
+    """A plain ``mujoco.Renderer`` on this process's headless backend (chosen now if not yet), for what
+    :class:`SwarmRenderer` does not cover (segmentation, depth). ``kwargs`` go to ``mujoco.Renderer``.
+
+    Raises:
+        RenderingUnavailableError: no OpenGL context could be created (the message says how to fix it).
     """
-    mj = sys.modules.get("mujoco")
-    module = getattr(getattr(mj, "GLContext", None), "__module__", "") or ""
-    name = module.rsplit(".", 1)[-1]
-    return name if module.startswith("mujoco.") and name != "gl_context" else None
+    import mujoco
+
+    backend, context_class = _choose_gl_context()
+    try:
+        with _mujoco_gl_context(context_class):
+            return mujoco.Renderer(model, height=height, width=width, **kwargs)
+    except ValueError:
+        raise
+    except Exception as err:
+        raise RenderingUnavailableError(_context_failure_message(err, backend)) from err
 
 
-def _context_failure_message(err: BaseException) -> str:
-    """Explain a failed GL context: which backend mujoco bound, what would work, how to fix it."""
-    env = os.environ.get("MUJOCO_GL") or "unset"
-    lines = [f"MuJoCo could not create an offscreen OpenGL context (MUJOCO_GL={env}, "
-             f"mujoco bound backend={active_gl_backend() or 'none'}): {type(err).__name__}: {err}"]
-    working = [name for name in BACKENDS if probe_gl_backend(name) is None]
-    if working and active_gl_backend() not in working:
-        if env == "unset":
-            lines.append(f"Backend(s) {', '.join(working)} work on this machine, but mujoco was imported before "
-                         f"one was chosen. Set MUJOCO_GL={working[0]} in the environment before starting "
-                         "Python, or import herdsim.envs before anything imports mujoco (or dm_control).")
-        else:
-            lines.append(f"MUJOCO_GL={env} does not work here, but {', '.join(working)} does: set "
-                         f"MUJOCO_GL={working[0]} in the environment before starting Python.")
+def _context_failure_message(err: BaseException, backend: str) -> str:
+    """Explain a failed GL context: which backend was tried, what would work, how to fix it."""
+    user = os.environ.get("MUJOCO_GL", "").strip().lower()
+    lines = [f"MuJoCo could not create an offscreen OpenGL context with backend {backend!r} "
+             f"(MUJOCO_GL={user or 'unset'}): {type(err).__name__}: {err}"]
+    working = [name for name in BACKENDS if name != backend and probe_gl_backend(name) is None]
+    if working:
+        lines.append(f"Backend(s) {', '.join(working)} work on this machine: set MUJOCO_GL={working[0]} in the "
+                     "environment before starting Python.")
     else:
         lines.append(_install_hint())
     return "\n".join(lines)
@@ -455,13 +476,8 @@ class SwarmRenderer:
         self._model = model
         self._renderer: mujoco.Renderer | None = None
         self._camera = self._resolve_camera(camera)
-        try:
-            with _offscreen_samples(model, 0 if fast else None):
-                self._renderer = mujoco.Renderer(model, height=height, width=width, max_geom=max_geom)
-        except ValueError:
-            raise
-        except Exception as err:
-            raise RenderingUnavailableError(_context_failure_message(err)) from err
+        with _offscreen_samples(model, 0 if fast else None):
+            self._renderer = mujoco_renderer(model, height, width, max_geom=max_geom)
         if fast:
             for flag in _FAST_OFF_FLAGS:
                 self._renderer.scene.flags[getattr(mujoco.mjtRndFlag, flag)] = 0
