@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from herdsim.controllers.graph_kernels import dense_world_edges, first_min_per_key
+from herdsim.controllers.graph_kernels import dense_world_edges, line_of_sight_edges
 
 TWO_PI = 2.0 * np.pi
 
@@ -194,12 +194,12 @@ def line_of_sight(
         not symmetric in general) and the ``(n,)`` bool role flag ς_i, True for a herding (boundary)
         robot, i.e. one with fewer than m occupied sectors.
     """
-    heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[graph.i]
-    key = graph.i * n_sectors + sector_index(graph.azimuth, n_sectors, heading_e)
-    # nearest per (robot, sector) in one pass, O(e); exact distance ties keep the first edge
-    los = graph._take(np.flatnonzero(first_min_per_key(key, graph.distance, graph.n * n_sectors)))
-    herding = np.bincount(los.i, minlength=graph.n) < n_sectors
-    return los, herding
+    headings = np.ascontiguousarray(np.broadcast_to(np.asarray(heading, dtype=float), (graph.n,)))
+    chosen = np.empty(graph.i.size, dtype=bool)
+    herding = np.empty(graph.n, dtype=bool)
+    # nearest per (robot, sector) in one compiled pass, O(e); exact distance ties keep the first edge
+    line_of_sight_edges(graph.i, graph.azimuth, graph.distance, headings, graph.n, int(n_sectors), chosen, herding)
+    return graph._take(np.flatnonzero(chosen)), herding
 
 
 def sector_table(los: NeighbourGraph, n_sectors: int = 6, heading: float | np.ndarray = 0.0) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Compiled kernel of the dense metric neighbour graph (numba, nopython, ``cache=True``; SPEC §1, eq. 2).
+"""Compiled kernels of the neighbour graphs and the negotiation (numba, nopython, ``cache=True``; SPEC §1-2).
 
 One call finds the metric edges of every world of a batch from the dense distance table: world ``w``'s
 robot ``k`` is node ``w * n + k``, no edge joins two worlds, dead robots have none. Edges come out sorted
@@ -9,6 +9,11 @@ outputs are allocated once, at their final size.
 Numerics match the numpy formulation kept as the test oracle (``tests/oracles/graph_numpy.py``): squared
 distances summed one coordinate at a time from zero, an inclusive candidate test ``d² ≤ r² (1 + 1e-12)``,
 then the strict ``‖p_j − p_i‖ < r`` of eq. 2 on the square root.
+
+:func:`negotiation_substeps` runs every negotiation sub-step of a control step in one call, straight from
+the edge list (the numpy protocol matrix it replaced is the oracle in ``tests/oracles/negotiation_numpy.py``),
+and :func:`shepherding_on_observations` is the shepherding law read from the drones' observations (the
+numpy version is ``tests/oracles/policy_numpy.py``).
 """
 
 from __future__ import annotations
@@ -82,31 +87,6 @@ def dense_world_edges(
 
 
 @numba.njit(cache=True, nogil=True)
-def first_min_per_key(key: np.ndarray, values: np.ndarray, n_keys: int) -> np.ndarray:
-    """Mark, for each key, the first element holding its smallest value.
-
-    Args:
-        key: ``(e,)`` int64 in ``[0, n_keys)``.
-        values: ``(e,)`` float64.
-        n_keys: number of keys.
-
-    Returns:
-        ``(e,)`` bool, True at the first index of each key's minimum (exact ties keep the first).
-    """
-    best = np.full(n_keys, np.inf)
-    first = np.full(n_keys, -1, dtype=np.int64)
-    for e in range(key.size):
-        if values[e] < best[key[e]]:
-            best[key[e]] = values[e]
-            first[key[e]] = e
-    chosen = np.zeros(key.size, dtype=np.bool_)
-    for k in range(n_keys):
-        if first[k] >= 0:
-            chosen[first[k]] = True
-    return chosen
-
-
-@numba.njit(cache=True, nogil=True)
 def segment_min_into(out: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
     """``out[index[e]] = min(out[index[e]], values[e])`` for every e, in place (``np.minimum.at``)."""
     for e in range(index.size):
@@ -114,7 +94,221 @@ def segment_min_into(out: np.ndarray, index: np.ndarray, values: np.ndarray) -> 
             out[index[e]] = values[e]
 
 
-GRAPH_KERNELS = (dense_world_edges, first_min_per_key, segment_min_into)
+@numba.njit(cache=True, nogil=True)
+def negotiation_substeps(
+    ptr: np.ndarray, j: np.ndarray, c1: float, c2: np.ndarray, hear: np.ndarray, diag_p: np.ndarray,
+    diag_v: np.ndarray, forcing: np.ndarray, h: float, substeps: int, p_hat: np.ndarray, v_hat: np.ndarray,
+    a_hat: np.ndarray, new_a: np.ndarray,
+) -> None:
+    """Advance the negotiation (eqs. 3, 8a, 8b) by ``substeps`` sub-steps of ``h`` s on a frozen graph, in place.
+
+    Each sub-step computes, for every robot i with neighbours ``j[ptr[i]:ptr[i + 1]]``,
+    ``â_i = diag_p_i p̂_i + c1 Σ_j p̂_j + diag_v_i v̂_i + c2_i Σ_j v̂_j + hear_i Σ_j â_j + forcing_i`` from the
+    previous sub-step's estimates, then ``v̂ += h â`` and ``p̂ += h v̂`` (semi-implicit Euler). The sums run
+    over each robot's own neighbours only, so a robot's update does not depend on the other worlds of a batch.
+
+    Args:
+        ptr: ``(n + 1,)`` int64 row starts of the edge list (edges sorted by receiving robot).
+        j: ``(e,)`` int64 neighbour of each edge.
+        c1: position coupling gain.
+        c2, hear, diag_p, diag_v: ``(n,)`` per-robot coefficients (``Negotiator``'s row coefficients).
+        forcing: ``(substeps, n, d)`` reference forcing of each sub-step (eq. 8a), or ``(0, n, d)``: none.
+        h: sub-step, s.
+        substeps: number of sub-steps.
+        p_hat, v_hat, a_hat: ``(n, d)`` estimates, updated in place.
+        new_a: ``(n, d)`` float64 work space.
+    """
+    n, d = p_hat.shape
+    tracking = forcing.shape[0] > 0
+    for k in range(substeps):
+        for i in range(n):
+            for c in range(d):
+                sp = 0.0
+                sv = 0.0
+                sa = 0.0
+                for e in range(ptr[i], ptr[i + 1]):
+                    sp += p_hat[j[e], c]
+                    sv += v_hat[j[e], c]
+                    sa += a_hat[j[e], c]
+                acc = diag_p[i] * p_hat[i, c] + c1 * sp + diag_v[i] * v_hat[i, c] + c2[i] * sv + hear[i] * sa
+                if tracking:
+                    acc += forcing[k, i, c]
+                new_a[i, c] = acc
+        for i in range(n):
+            for c in range(d):
+                a_hat[i, c] = new_a[i, c]
+                v_hat[i, c] += h * new_a[i, c]
+                p_hat[i, c] += h * v_hat[i, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def shepherding_on_observations(
+    obs: np.ndarray, sector_columns: np.ndarray, centre_column: int, herding: np.ndarray, gains: np.ndarray,
+    repulsion_squared: bool, alignment_as_printed: bool, limit: float, out: np.ndarray,
+) -> None:
+    """The shepherding law (eqs. 12–16) of every drone from its own observation, into ``out``.
+
+    Per drone, over the occupied sectors k with r_k = max(‖rel_pos_k‖, 1e-9):
+    ``u = Σ_k F(r_k)/r_k rel_pos_k + κ3 ς (p̂ − p) + κ4 (v̂ − v) + â + Σ_k ã(r_k) rel_vel_k``, then scaled to
+    ``‖u‖ ≤ limit`` when ``limit > 0``.
+
+    Args:
+        obs: ``(n, obs_dim)`` float64 observations.
+        sector_columns: ``(m, 5)`` int64 columns of each sector's rel_pos x, y, rel_vel x, y and presence.
+        centre_column: first column of ``centre_offset`` (then ``centre_velocity``, ``centre_acceleration``).
+        herding: ``(n,)`` float64 role flags ς (0/1).
+        gains: ``(8,)`` float64 κ1, κ2, κ3, κ4, ε, r_b, r_s, unused.
+        repulsion_squared: eq. 13 as printed (κ2 ρ²) instead of κ2 ρ.
+        alignment_as_printed: eq. 16 as printed (1 − cos) instead of 1 + cos.
+        limit: saturation ‖u‖ ≤ limit, m/s² (≤ 0: none).
+        out: ``(n, 2)`` accelerations, m/s², written.
+    """
+    k1, k2, k3, k4, eps, r_b, r_s = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6]
+    width = r_s - r_b
+    rho_scale = 3.0 / (math.sqrt(2.0 * math.pi) * width)
+    touch = 2.0 * r_b
+    for i in range(obs.shape[0]):
+        ux = k3 * herding[i] * obs[i, centre_column] + k4 * obs[i, centre_column + 2] + obs[i, centre_column + 4]
+        uy = k3 * herding[i] * obs[i, centre_column + 1] + k4 * obs[i, centre_column + 3] + obs[i, centre_column + 5]
+        fx = 0.0
+        fy = 0.0
+        ax = 0.0
+        ay = 0.0
+        for k in range(sector_columns.shape[0]):
+            if not obs[i, sector_columns[k, 4]] > 0.5:
+                continue
+            px = obs[i, sector_columns[k, 0]]
+            py = obs[i, sector_columns[k, 1]]
+            r = max(math.sqrt(px * px + py * py), 1e-9)
+            z = (r - r_b) / width
+            rho = rho_scale * math.exp(-4.5 * z * z)
+            norm_sq = r * r + eps
+            repulsion = rho * rho if repulsion_squared else rho
+            attract = (k1 * rho / math.sqrt(norm_sq) - k2 * repulsion / norm_sq) / r
+            phase = math.pi * min(max((r - touch) / (r_s - touch), 0.0), 1.0)
+            if not alignment_as_printed:
+                align = 0.5 * (1.0 + math.cos(phase))
+            elif r <= touch:
+                align = 1.0
+            elif r >= r_s:
+                align = 0.0
+            else:
+                align = 0.5 * (1.0 - math.cos(phase))
+            fx += attract * px
+            fy += attract * py
+            ax += align * obs[i, sector_columns[k, 2]]
+            ay += align * obs[i, sector_columns[k, 3]]
+        ux = fx + ux + ax  # f_inter + f_herd + f_align
+        uy = fy + uy + ay
+        if limit > 0.0:
+            scale = min(1.0, limit / max(math.sqrt(ux * ux + uy * uy), 1e-12))
+            ux *= scale
+            uy *= scale
+        out[i, 0] = ux
+        out[i, 1] = uy
+
+
+TWO_PI = 2.0 * math.pi
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sector(azimuth: float, heading: float, n_sectors: int) -> int:
+    """The vision sector of a bearing (as ``graph.sector_index``: one wrap for heading 0, else a modulo)."""
+    relative = azimuth - heading
+    if heading == 0.0:
+        if relative < 0.0:
+            relative += TWO_PI
+    else:
+        relative = relative % TWO_PI
+    return min(int(relative * (n_sectors / TWO_PI)), n_sectors - 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def line_of_sight_edges(
+    i: np.ndarray, azimuth: np.ndarray, distance: np.ndarray, heading: np.ndarray, n: int, n_sectors: int,
+    chosen: np.ndarray, herding: np.ndarray,
+) -> None:
+    """The line-of-sight subset of a metric graph (eqs. 10–11) and the roles, in place.
+
+    Args:
+        i, azimuth, distance: ``(e,)`` receiving robot, bearing (rad) and length (m) of each edge.
+        heading: ``(n,)`` sector origin θ_i of each robot, rad.
+        n: robots; n_sectors: sectors m.
+        chosen: ``(e,)`` bool, set True on the nearest edge of each (robot, sector); an exact tie keeps the
+            first edge.
+        herding: ``(n,)`` bool, set True where a robot has fewer than m occupied sectors (ς_i).
+    """
+    best = np.full(n * n_sectors, -1, dtype=np.int64)
+    for e in range(i.size):
+        key = i[e] * n_sectors + _sector(azimuth[e], heading[i[e]], n_sectors)
+        if best[key] < 0 or distance[e] < distance[best[key]]:
+            best[key] = e
+        chosen[e] = False
+    for r in range(n):
+        occupied = 0
+        for k in range(n_sectors):
+            if best[r * n_sectors + k] >= 0:
+                chosen[best[r * n_sectors + k]] = True
+                occupied += 1
+        herding[r] = occupied < n_sectors
+
+
+@numba.njit(cache=True, nogil=True)
+def fill_observations(
+    velocities: np.ndarray, altitude_error: np.ndarray, p_hat: np.ndarray, v_hat: np.ndarray, a_hat: np.ndarray,
+    positions: np.ndarray, herding: np.ndarray, alive: np.ndarray, los_i: np.ndarray, los_j: np.ndarray,
+    los_offset: np.ndarray, los_azimuth: np.ndarray, relative: np.ndarray, heading: float,
+    sector_columns: np.ndarray, herding_column: int, limit: float, obs: np.ndarray,
+) -> None:
+    """Every drone's observation (``ObservationLayout``) into ``obs``, clipped to ±``limit``.
+
+    Args:
+        velocities: ``(n, 3)``; altitude_error: ``(n,)``; p_hat, v_hat, a_hat, positions: ``(n, 2)``
+            (swarm units).
+        herding, alive: ``(n,)`` bool; rows of dead drones are zero.
+        los_i, los_j, los_offset, los_azimuth: the line-of-sight edges (``(e,)``, ``(e,)``, ``(e, ≥2)``, ``(e,)``).
+        relative: ``(e, 2)`` measured v_j − v_i of the edges, or ``(0, 2)``: from ``velocities``.
+        heading: sector origin, rad; sector_columns: ``(m, 5)`` columns of each sector's fields;
+        herding_column: column of ς.
+        limit: clip bound (``OBS_LIMIT``).
+        obs: ``(n, obs_dim)`` float32, overwritten (columns 0–9 are the layout's fixed own-state fields:
+            velocity, altitude error, centre offset, centre velocity, centre acceleration).
+    """
+    n, m = obs.shape[0], sector_columns.shape[0]
+    obs[:] = 0.0
+    for r in range(n):
+        if not alive[r]:
+            continue
+        for c in range(3):
+            obs[r, c] = velocities[r, c]
+        obs[r, 3] = altitude_error[r]
+        for c in range(2):
+            obs[r, 4 + c] = p_hat[r, c] - positions[r, c]
+            obs[r, 6 + c] = v_hat[r, c] - velocities[r, c]
+            obs[r, 8 + c] = a_hat[r, c]
+        obs[r, herding_column] = 1.0 if herding[r] else 0.0
+    measured = relative.shape[0] > 0
+    for e in range(los_i.size):
+        r = los_i[e]
+        if not alive[r]:
+            continue
+        k = _sector(los_azimuth[e], heading, m)
+        obs[r, sector_columns[k, 0]] = los_offset[e, 0]
+        obs[r, sector_columns[k, 1]] = los_offset[e, 1]
+        for c in range(2):
+            dv = relative[e, c] if measured else velocities[los_j[e], c] - velocities[r, c]
+            obs[r, sector_columns[k, 2 + c]] = dv
+        obs[r, sector_columns[k, 4]] = 1.0
+    for r in range(n):
+        for c in range(obs.shape[1]):
+            if obs[r, c] > limit:
+                obs[r, c] = limit
+            elif obs[r, c] < -limit:
+                obs[r, c] = -limit
+
+
+GRAPH_KERNELS = (dense_world_edges, segment_min_into, negotiation_substeps,
+                 shepherding_on_observations, line_of_sight_edges, fill_observations)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -129,7 +323,16 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
         say("compiling the neighbour-graph kernels (numba, first run only; cached afterwards) ...")
     dense_world_edges(np.zeros((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0)
     one = np.zeros(1, dtype=np.int64)
-    first_min_per_key(one, np.zeros(1), 1)
     segment_min_into(np.zeros(1), one, np.zeros(1))  # nearest distances
     segment_min_into(one.copy(), one, one)  # component labels
+    rows, x = np.zeros(1), np.zeros((1, 2))
+    negotiation_substeps(np.zeros(2, dtype=np.int64), one[:0], 1.0, rows, rows, rows, rows, np.zeros((0, 1, 2)), 0.1,
+                         1, x, x.copy(), x.copy(), x.copy())
+    shepherding_on_observations(np.zeros((1, 11)), np.zeros((1, 5), dtype=np.int64), 0, rows,
+                                np.array([1.0, 1.0, 1.0, 1.0, 0.1, 0.5, 2.0, 0.0]), False, False, 0.0,
+                                np.zeros((1, 2), dtype=np.float32))
+    line_of_sight_edges(one, rows, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
+    flags = np.ones(1, dtype=np.bool_)
+    fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, rows, np.zeros((0, 2)), 0.0,
+                      np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     return time.perf_counter() - start

@@ -13,13 +13,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import csr_matrix
 
 from herdsim.controllers.base import Reference, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
+from herdsim.controllers.graph_kernels import negotiation_substeps
 
 MAX_SUBSTEPS = 10_000
-"""Most negotiation sub-steps per control step (a sub-step is one sparse product over the swarm)."""
+"""Most negotiation sub-steps per control step (a sub-step is one pass over the swarm's edges)."""
 MAX_INIT_TIME = 600.0
 """Longest initialisation phase, s (the flight mission uses 30 s)."""
 
@@ -88,13 +88,6 @@ def stable_substeps(n: int, dt: float, params: NegotiationParams, safety: float 
     return max(1, math.ceil(dt / (safety * h_max) - 1e-9))
 
 
-def adjacency_matrix(graph: NeighbourGraph) -> csr_matrix:
-    """Sparse ``(n, n)`` 0/1 adjacency a_ij of a graph whose edges are sorted by ``i``."""
-    indptr = np.zeros(graph.n + 1, dtype=np.int64)
-    np.cumsum(graph.degree, out=indptr[1:])
-    return csr_matrix((np.ones(graph.i.size), graph.j, indptr), shape=(graph.n, graph.n))
-
-
 def negotiation_acceleration(
     p_hat: np.ndarray,
     v_hat: np.ndarray,
@@ -133,91 +126,49 @@ def negotiation_acceleration(
     return -coupling + np.where(informed[:, None], -informed_term, neighbour_mean)
 
 
-DENSE_OPERATOR_MAX = 200
-"""Swarms up to this size get the operator as a dense array: building it is a few array writes and a
-dense product beats a sparse one there. Larger swarms get CSR (O(e) memory and work)."""
+@dataclass(frozen=True)
+class NegotiationRows:
+    """The protocol's per-robot coefficients on a frozen graph (eqs. 3, 8a, 8b), for the compiled sub-steps
+    (:func:`~herdsim.controllers.graph_kernels.negotiation_substeps`):
+    ``â_i = diag_p_i p̂_i + c1 Σ_j p̂_j + diag_v_i v̂_i + c2_i Σ_j v̂_j + hear_i Σ_j â_j + forcing_i``.
+
+    Attributes:
+        ptr: ``(n + 1,)`` int64 start of each robot's edges in the graph's edge list.
+        c2: ``(n,)`` velocity gains c2_i = α1 + c1 / (α1 γ_i).
+        hear: ``(n,)`` 1/γ_i on an uninformed robot with neighbours in tracking mode (eq. 8b), else 0.
+        diag_p: ``(n,)`` −c1 γ_i, and −c1 more on an informed robot (eq. 8a).
+        diag_v: ``(n,)`` −c2_i γ_i (−c2_i more informed; −1 more free swarming, eq. 3).
+    """
+
+    ptr: np.ndarray
+    c2: np.ndarray
+    hear: np.ndarray
+    diag_p: np.ndarray
+    diag_v: np.ndarray
 
 
-def negotiation_operator(
+def negotiation_rows(
     graph: NeighbourGraph, params: NegotiationParams, informed: np.ndarray | None = None, tracking: bool = False,
-    dense: bool | None = None, world_size: int | None = None,
-) -> csr_matrix | np.ndarray:
-    """The protocol as one matrix: ``â = K @ [p̂; v̂; â_prev] + forcing`` (eqs. 3, 8a, 8b).
-
-    The same equations as :func:`negotiation_acceleration`, assembled once per control step so that each
-    sub-step costs one matrix product. Rows of robot i hold, in the stacked ``(3n, d)`` layout: −c1 γ_i on
-    p̂_i and +c1 on each p̂_j; −c2_i γ_i (− 1 free, − c2_i informed) on v̂_i and +c2_i on each v̂_j; in
-    tracking mode 1/γ_i on each â_j of an uninformed robot (eq. 8b); an informed robot also gets −c1 on
-    p̂_i (eq. 8a), its reference terms going into :func:`reference_forcing`.
+) -> NegotiationRows:
+    """The coefficients of :class:`NegotiationRows` for ``graph`` (edges sorted by receiving robot).
 
     Args:
-        dense: return a dense array (True), CSR (False), or choose by size (None: dense up to
-            :data:`DENSE_OPERATOR_MAX` robots per world).
-        world_size: robots per world of a block-diagonal graph of several worlds (None: one world); the
-            dense form is then one ``(size, 3 size)`` operator per world, ``(n_worlds, size, 3 size)``,
-            acting on each world's own ``[p̂; v̂; â]``.
-
-    Returns:
-        ``(n, 3n)`` matrix K (a numpy array or a CSR matrix with the same entries), or the per-world
-        ``(n_worlds, size, 3 size)`` array.
+        graph: the frozen metric graph.
+        params: protocol gains.
+        informed: ``(n,)`` bool, robots that know the reference (tracking only).
+        tracking: eqs. 8a/8b (True) or eq. 3 (False).
     """
-    n = graph.n
     degree = graph.degree
     gamma = degree.astype(float)
     c2 = velocity_gain(degree, params)
-    informed = np.zeros(n, bool) if informed is None or not tracking else np.asarray(informed, bool)
-    hears = tracking & ~informed & (degree > 0)  # rows carrying the (8b) neighbour-acceleration term
-    diag_p = -params.c1 * (gamma + informed)
-    diag_v = -c2 * (gamma + informed) - (0.0 if tracking else 1.0)
-    size = n if world_size is None else world_size
-    if size <= DENSE_OPERATOR_MAX if dense is None else dense:
-        operator = _dense_operator(graph, params.c1, c2, np.where(hears, 1.0 / np.maximum(gamma, 1.0), 0.0),
-                                   diag_p, diag_v, tracking, size)
-        return operator[0] if world_size is None else operator
-    ptr = np.zeros(n + 1, dtype=np.int64)
+    informed = np.zeros(graph.n, bool) if informed is None or not tracking else np.asarray(informed, bool)
+    hears = tracking & ~informed & (degree > 0)
+    ptr = np.zeros(graph.n + 1, dtype=np.int64)
     np.cumsum(degree, out=ptr[1:])
-    local = np.arange(graph.i.size) - ptr[graph.i]  # index of each edge within its row
-    per_row = 2 + 2 * degree + np.where(hears, degree, 0)
-    start = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(per_row, out=start[1:])
-    data = np.empty(start[-1])
-    indices = np.empty(start[-1], dtype=np.int64)
-    rows = np.arange(n)
-    data[start[:-1]] = diag_p
-    indices[start[:-1]] = rows
-    pos = start[graph.i] + 1 + local
-    data[pos], indices[pos] = params.c1, graph.j
-    diag_v_at = start[:-1] + 1 + degree
-    data[diag_v_at] = diag_v
-    indices[diag_v_at] = n + rows
-    pos = diag_v_at[graph.i] + 1 + local
-    data[pos], indices[pos] = c2[graph.i], n + graph.j
-    if tracking:
-        edge_hears = hears[graph.i]
-        pos = (diag_v_at[graph.i] + 1 + degree[graph.i] + local)[edge_hears]
-        data[pos] = 1.0 / gamma[graph.i][edge_hears]
-        indices[pos] = 2 * n + graph.j[edge_hears]
-    return csr_matrix((data, indices, start), shape=(n, 3 * n))
-
-
-def _dense_operator(
-    graph: NeighbourGraph, c1: float, c2: np.ndarray, hear_weight: np.ndarray, diag_p: np.ndarray,
-    diag_v: np.ndarray, tracking: bool, size: int,
-) -> np.ndarray:
-    """:func:`negotiation_operator` as ``(n_worlds, size, 3 size)`` arrays, one per world of ``size`` robots
-    (edges never join two worlds): the adjacency scaled per block and row."""
-    n = graph.n
-    operator = np.zeros((n // size, size, 3 * size))
-    rows = operator.reshape(n, 3 * size)  # row r: robot r of the batch, columns local to its world
-    flat, blocks = operator.reshape(-1), operator.reshape(n, 3, size)
-    flat[graph.i * (3 * size) + graph.j % size] = c1
-    np.multiply(blocks[:, 0, :], (c2 / c1)[:, None], out=blocks[:, 1, :])
-    if tracking:
-        np.multiply(blocks[:, 0, :], (hear_weight / c1)[:, None], out=blocks[:, 2, :])
-    local = np.arange(n) % size
-    rows[np.arange(n), local] = diag_p
-    rows[np.arange(n), size + local] = diag_v
-    return operator
+    return NegotiationRows(
+        ptr=ptr, c2=c2, hear=np.where(hears, 1.0 / np.maximum(gamma, 1.0), 0.0),
+        diag_p=-params.c1 * (gamma + informed), diag_v=-c2 * (gamma + informed) - (0.0 if tracking else 1.0),
+    )
 
 
 def reference_forcing(
@@ -232,14 +183,6 @@ def reference_forcing(
     return mask * (params.c1 * p_t + a_t) + (mask * c2[:, None]) * v_t
 
 
-def _product_into(operator: csr_matrix | np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
-    """``out[:] = operator @ x`` (``out`` may be a view of ``x``: numpy buffers the overlap)."""
-    if isinstance(operator, np.ndarray):
-        np.matmul(operator, x, out=out)
-    else:  # one CSR over every robot of every world, x and out in the one-world layout
-        out[:] = (operator @ x.reshape(-1, x.shape[-1])).reshape(out.shape)
-
-
 class Negotiator:
     """Runs the negotiation protocol for one swarm: each robot's onboard communication layer.
 
@@ -250,16 +193,12 @@ class Negotiator:
         neg.centre.p_hat, neg.centre.v_hat, neg.centre.a_hat
     """
 
-    def __init__(self, params: NegotiationParams | None = None, world_size: int | None = None) -> None:
+    def __init__(self, params: NegotiationParams | None = None) -> None:
         self.params = params or NegotiationParams()
-        self.world_size = world_size
-        """Robots per world when the graph holds several independent worlds as consecutive blocks of this
-        size (None: one world). Each world then gets its own dense operator, so that a batch of worlds
-        and the same worlds one at a time compute bit for bit the same estimates."""
         self.centre: VirtualCentre | None = None
         self.informed: np.ndarray | None = None
         self.reference: Reference | None = None
-        self._operator: tuple[np.ndarray, np.ndarray, csr_matrix | np.ndarray, np.ndarray] | None = None
+        self._rows: tuple[np.ndarray, np.ndarray, NegotiationRows] | None = None
 
     def reset(
         self, positions: np.ndarray, *, informed: np.ndarray | None = None, reference: Reference | None = None
@@ -275,7 +214,7 @@ class Negotiator:
         self.centre = VirtualCentre.at_positions(positions)
         self.informed = informed if reference is not None else None
         self.reference = reference
-        self._operator = None
+        self._rows = None
 
     def set_reference(self, reference: Reference | None, informed: np.ndarray | None = None) -> None:
         """Switch between free swarming and tracking mid-episode, keeping the current estimates."""
@@ -294,7 +233,7 @@ class Negotiator:
         c.p_hat[rows], c.v_hat[rows], c.a_hat[rows] = positions, 0.0, 0.0
         if self.informed is not None and informed is not None:
             self.informed[rows] = informed
-        self._operator = None  # the informed robots (rows of K) may have changed
+        self._rows = None  # the informed robots may have changed
 
     def retain(self, keep: np.ndarray) -> None:
         """Remove failed robots: keep the rows where ``keep`` ((n,) bool) is True; the rest negotiate on."""
@@ -305,7 +244,7 @@ class Negotiator:
         self.centre = VirtualCentre(c.p_hat[keep], c.v_hat[keep], c.a_hat[keep])
         if self.informed is not None:
             self.informed = self.informed[keep]
-        self._operator = None
+        self._rows = None
 
     def step(self, graph: NeighbourGraph, t: float, dt: float) -> VirtualCentre:
         """Advance the estimates from ``t`` to ``t + dt`` with the graph frozen; returns the new centre.
@@ -318,44 +257,33 @@ class Negotiator:
             raise RuntimeError("Negotiator.step called before reset()")
         params = self.params
         tracking = self.reference is not None
-        operator, c2 = self._operator_for(graph, tracking)
+        rows = self._rows_for(graph, tracking)
         h = dt / params.substeps
-        n = graph.n
+        c = self.centre
+        d = c.p_hat.shape[1]
+        forcing = np.zeros((0, graph.n, d))
         if tracking:  # eq. 8a's reference terms of every sub-step, sampled at once: (substeps, n, d)
             offsets = h * np.arange(params.substeps)
             times = offsets + t if np.ndim(t) == 0 else offsets[:, None] + np.asarray(t)[None, :]
             samples = sample_reference(self.reference, times)
-            forcing = reference_forcing(c2, self.informed, params,
-                                        tuple(x if x.ndim == 3 else x[:, None, :] for x in samples))
-        worlds = operator.shape[0] if isinstance(operator, np.ndarray) and operator.ndim == 3 else 1
-        size = n // worlds
-        d = self.centre.p_hat.shape[1]
-        stacked = np.empty((worlds, 3, size, d))  # per world [p̂; v̂; â], the operator's column layout
-        for row, x in enumerate((self.centre.p_hat, self.centre.v_hat, self.centre.a_hat)):
-            stacked[:, row] = x.reshape(worlds, size, d)
-        p_hat, v_hat, a_hat = stacked[:, 0], stacked[:, 1], stacked[:, 2]
-        flat = stacked.reshape(worlds, 3 * size, d)
-        forcing_w = forcing.reshape(params.substeps, worlds, size, d) if tracking else None
-        for k in range(params.substeps):
-            _product_into(operator, flat, a_hat)  # reads the previous â (eq. 8b) before writing the new
-            if tracking:
-                a_hat += forcing_w[k]
-            v_hat += h * a_hat
-            p_hat += h * v_hat
-        self.centre = VirtualCentre(p_hat.reshape(n, d), v_hat.reshape(n, d), a_hat.reshape(n, d))
+            forcing = np.ascontiguousarray(reference_forcing(
+                rows.c2, self.informed, params, tuple(x if x.ndim == 3 else x[:, None, :] for x in samples)))
+        p_hat, v_hat, a_hat = (np.array(x, dtype=float, order="C") for x in (c.p_hat, c.v_hat, c.a_hat))
+        negotiation_substeps(rows.ptr, graph.j, float(params.c1), rows.c2, rows.hear, rows.diag_p, rows.diag_v,
+                             forcing, h, params.substeps, p_hat, v_hat, a_hat, np.empty_like(a_hat))
+        self.centre = VirtualCentre(p_hat, v_hat, a_hat)
         return self.centre
 
-    def _operator_for(self, graph: NeighbourGraph, tracking: bool) -> tuple[csr_matrix | np.ndarray, np.ndarray]:
-        """The operator K and the gains c2 of ``graph``, reused while its edges stay the same (K depends on
-        the links only; in a settled swarm they rarely change from one control step to the next)."""
-        cached = self._operator
-        if (cached is not None and cached[3].shape[0] == graph.n and cached[0].size == graph.i.size
+    def _rows_for(self, graph: NeighbourGraph, tracking: bool) -> NegotiationRows:
+        """The row coefficients of ``graph``, reused while its edges stay the same (they depend on the links
+        only; in a settled swarm these rarely change from one control step to the next)."""
+        cached = self._rows
+        if (cached is not None and cached[2].c2.shape[0] == graph.n and cached[0].size == graph.i.size
                 and np.array_equal(cached[0], graph.i) and np.array_equal(cached[1], graph.j)):
-            return cached[2], cached[3]
-        operator = negotiation_operator(graph, self.params, self.informed, tracking, world_size=self.world_size)
-        c2 = velocity_gain(graph.degree, self.params)
-        self._operator = (graph.i, graph.j, operator, c2)
-        return operator, c2
+            return cached[2]
+        rows = negotiation_rows(graph, self.params, self.informed, tracking)
+        self._rows = (graph.i, graph.j, rows)
+        return rows
 
     def initialise(self, graph: NeighbourGraph, t: float, dt: float) -> float:
         """Initialisation phase (SPEC §2.3 rule 4): negotiate with robots held still.

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from herdsim.controllers.base import check_range
-from herdsim.controllers.graph import NeighbourGraph, relative_velocities, sector_index
+from herdsim.controllers.graph import NeighbourGraph
+from herdsim.controllers.graph_kernels import fill_observations
 from herdsim.controllers.negotiation import VirtualCentre
 
 OBS_LIMIT = 1.0e6
@@ -138,21 +139,14 @@ def build_observations(
     Returns:
         ``(n, obs_dim)`` float32, a new array, clipped to ±:data:`OBS_LIMIT`.
     """
-    n, m = velocities.shape[0], layout.n_sectors
-    s = layout.slices
-    obs = np.zeros((n, layout.size), dtype=np.float32)
-    # own state and centre estimates are contiguous in the layout: one write
-    obs[:, :s["centre_acceleration"].stop] = np.concatenate(
-        (velocities, altitude_error[:, None], centre.p_hat - positions, centre.v_hat - velocities[:, :2],
-         centre.a_hat), axis=1)
-    obs[:, s["herding"]] = herding[:, None]
-    sector = sector_index(los.azimuth, m, heading)
-    # one flat scatter of each edge's relative position, relative velocity and presence into its sector
-    flat = (los.i * layout.size)[:, None] + layout.sector_columns[sector]  # (e, 5)
-    if measured_relative is None:
-        measured_relative = relative_velocities(los, velocities[:, :2])
-    obs.reshape(-1)[flat] = np.concatenate((los.offset[:, :2], measured_relative, np.ones((los.i.size, 1))), axis=1)
-    if not alive.all():
-        obs[~alive] = 0.0
-    np.minimum(obs, OBS_LIMIT, out=obs)
-    return np.maximum(obs, -OBS_LIMIT, out=obs)
+    obs = np.empty((velocities.shape[0], layout.size), dtype=np.float32)
+    relative = np.zeros((0, 2)) if measured_relative is None else np.asarray(measured_relative, dtype=float)
+
+    def rows(x: np.ndarray, dtype: type = float) -> np.ndarray:
+        return np.ascontiguousarray(x, dtype=dtype)
+
+    fill_observations(rows(velocities), rows(altitude_error), rows(centre.p_hat), rows(centre.v_hat),
+                      rows(centre.a_hat), rows(positions), rows(herding, bool), rows(alive, bool), los.i, los.j,
+                      rows(los.offset), los.azimuth, rows(relative), float(heading), layout.sector_columns,
+                      layout.slices["herding"].start, OBS_LIMIT, obs)
+    return obs

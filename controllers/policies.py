@@ -30,15 +30,13 @@ import numpy as np
 from herdsim.controllers.base import PAPER, Reference, SwarmController, SwarmSpec, SwarmState
 from herdsim.controllers.earlier_law import EarlierLawController, EarlierLawParams
 from herdsim.controllers.graph import NeighbourGraph
+from herdsim.controllers.graph_kernels import shepherding_on_observations
 from herdsim.controllers.negotiation import VirtualCentre
 from herdsim.controllers.observation_layout import ObservationLayout
 from herdsim.controllers.olfati import OlfatiController, OlfatiParams
 from herdsim.controllers.shepherding import (
     ShepherdingParams,
-    alignment_weight,
     hold_roles,
-    pair_force,
-    saturate,
     shepherding_acceleration,
 )
 
@@ -130,6 +128,8 @@ class ShepherdingPolicy:
         if self.layout.n_sectors != self.params.n_sectors:
             raise ValueError(f"the layout has {self.layout.n_sectors} sectors but the law uses "
                              f"n_sectors = {self.params.n_sectors}")
+        p = self.params
+        self._gains = np.array([p.kappa1, p.kappa2, p.kappa3, p.kappa4, p.epsilon, p.r_b, p.r_s, 0.0])
         self._roles: np.ndarray | None = None  # held roles ς (params.role_hold > 0 only)
         self._pending: np.ndarray | None = None
 
@@ -151,21 +151,17 @@ class ShepherdingPolicy:
         """``(n, obs_dim)`` → ``(n, 2)`` float32 accelerations, m/s² (``from_state``: float64 from the view)."""
         if self.from_state:
             return self._from_state(_require_view(view, "ShepherdingPolicy(from_state=True)"))
-        get, p = self.layout.get, self.params
-        obs = np.asarray(obs, dtype=np.float64)
-        rel_pos, rel_vel = get(obs, "sector_rel_pos"), get(obs, "sector_rel_vel")  # (n, m, 2)
-        present = get(obs, "sector_present") > 0.5  # (n, m)
-        r = np.maximum(np.sqrt(np.einsum("nmd,nmd->nm", rel_pos, rel_pos)), 1e-9)
-        attract = np.where(present, pair_force(r, p) / r, 0.0)
-        align = np.where(present, alignment_weight(r, p), 0.0)
-        f_inter = np.einsum("nm,nmd->nd", attract, rel_pos)
-        f_align = np.einsum("nm,nmd->nd", align, rel_vel)
-        herding = get(obs, "herding")  # (n, 1)
+        p, obs = self.params, np.asarray(obs)
+        lead = obs.shape[:-1]
+        rows = np.ascontiguousarray(obs.reshape(-1, obs.shape[-1]), dtype=np.float64)
+        herding = rows[:, self.layout.slices["herding"].start].astype(np.float64)
         if p.role_hold > 0.0:
-            herding = self._held_roles(herding[:, 0] > 0.5, view)[:, None].astype(float)
-        f_herd = (p.kappa3 * herding * get(obs, "centre_offset") + p.kappa4 * get(obs, "centre_velocity")
-                  + get(obs, "centre_acceleration"))
-        return saturate(f_inter + f_herd + f_align, p.max_acceleration).astype(np.float32)
+            herding = self._held_roles(herding > 0.5, view).astype(np.float64)
+        out = np.empty((rows.shape[0], 2), dtype=np.float32)
+        shepherding_on_observations(rows, self.layout.sector_columns, self.layout.slices["centre_offset"].start,
+                                    herding, self._gains, p.repulsion == "as_printed", p.alignment == "as_printed",
+                                    0.0 if p.max_acceleration is None else float(p.max_acceleration), out)
+        return out.reshape(*lead, 2)
 
     def _from_state(self, view: SwarmView) -> np.ndarray:
         if view.centre is None or view.los is None or view.herding is None:

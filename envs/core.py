@@ -4,10 +4,10 @@ Every array the core holds or returns has the worlds first: ``(n_worlds, n, …)
 are one block-diagonal swarm of ``n_worlds · n`` drones (world-major), so each stage of a control step
 is one array operation over all worlds: the backend integrates every drone at once, the metric graph is
 built per world (:func:`~herdsim.controllers.graph.world_metric_graph`: an edge never joins two worlds),
-the negotiation runs one dense operator per world, the line-of-sight sectors and observations are
-per drone, and every swarm-level quantity (centroid, components, mean spacing, metrics) is taken per
-world. A batch of B worlds and the same B worlds stepped one at a time give the same numbers, bit for
-bit on point masses (tested).
+the negotiation sums over each drone's own neighbours (one compiled call for all worlds), the line-of-sight
+sectors and observations are per drone, and every swarm-level quantity (centroid, components, mean
+spacing, metrics) is taken per world. A batch of B worlds and the same B worlds stepped one at a time give
+the same numbers, bit for bit on point masses (tested).
 
     core = SwarmCore(SwarmEnvConfig(n_drones=20), n_worlds=64)
     obs, infos = core.reset([np.random.default_rng(s) for s in range(64)])  # (64, 20, 41), 64 dicts
@@ -205,7 +205,7 @@ class SwarmCore:
             low, high = low / config.scale, high / config.scale
         self.action_low, self.action_high = low.astype(np.float32), high.astype(np.float32)
         self.obs_low, self.obs_high = self.layout.bounds()
-        self.negotiator = Negotiator(config.negotiation_params, world_size=self.n)
+        self.negotiator = Negotiator(config.negotiation_params)
         self.sensing: SensingModel | None = None
         """The episode's sensing model (None: exact sensing; ``n_worlds = 1`` only)."""
         self.episodes: Episodes | None = None

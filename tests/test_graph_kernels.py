@@ -1,14 +1,20 @@
-"""The compiled dense metric graph equals the numpy formulation it replaced (tests/oracles/graph_numpy.py),
-edge for edge, on random batches of worlds with dead robots and pairs exactly at the sensing range."""
+"""The compiled graph kernels equal the numpy formulations they replaced (tests/oracles/graph_numpy.py):
+the dense metric graph edge for edge (random batches of worlds, dead robots, pairs exactly at the sensing
+range), the line-of-sight selection and roles (exact distance ties, headings), and the observations
+(exactly, float32, dead drones, measured relative velocities, clipping)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from oracles import graph_numpy as oracle
 
-from herdsim.controllers.graph import metric_graph, world_metric_graph
-from herdsim.controllers.graph_kernels import dense_world_edges, first_min_per_key, segment_min_into
+from herdsim.controllers.graph import line_of_sight, metric_graph, world_metric_graph
+from herdsim.controllers.graph_kernels import dense_world_edges, segment_min_into
+from herdsim.controllers.negotiation import VirtualCentre
+from herdsim.controllers.observation_layout import ObservationLayout, build_observations
 
 R_S = 8.4
 
@@ -57,12 +63,46 @@ def test_single_world_graph_is_the_batch_of_one():
         np.testing.assert_array_equal(getattr(single, name), getattr(batch, name))
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_first_min_per_key_equals_the_scatter_min_with_ties(seed):
+def _graph_with_ties(rng: np.random.Generator, n: int, alive_fraction: float):
+    """A metric graph on a coarse grid (many exact distance ties and bearings on sector edges) with dead robots."""
+    positions = rng.integers(-6, 7, size=(1, n, 2)).astype(float) * 1.5
+    alive = rng.random((1, n)) < alive_fraction
+    return world_metric_graph(positions, alive, R_S)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.sampled_from([2, 3, 20, 64, 200]), m=st.integers(3, 9),
+       alive=st.sampled_from([1.0, 0.7]), heading=st.sampled_from([0.0, 0.3, -2.0, "per robot"]))
+def test_line_of_sight_kernel_equals_the_numpy_selection(seed, n, m, alive, heading):
     rng = np.random.default_rng(seed)
-    key = np.sort(rng.integers(0, 40, size=300))
-    values = rng.integers(0, 5, size=300).astype(float)  # many exact ties: the first edge must win
-    np.testing.assert_array_equal(first_min_per_key(key, values, 50), oracle.first_min_per_key(key, values, 50))
+    graph = _graph_with_ties(rng, n, alive)
+    heading = rng.uniform(-np.pi, np.pi, n) if heading == "per robot" else heading
+    los, herding = line_of_sight(graph, m, heading)
+    want, want_herding = oracle.line_of_sight(graph, m, heading)
+    np.testing.assert_array_equal(los.i, want.i)
+    np.testing.assert_array_equal(los.j, want.j)
+    np.testing.assert_array_equal(herding, want_herding)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.sampled_from([2, 7, 50, 1000]), m=st.integers(3, 9),
+       alive=st.sampled_from([1.0, 0.6]), measured=st.booleans(), far=st.booleans())
+def test_observation_kernel_equals_the_numpy_builder(seed, n, m, alive, measured, far):
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(-2.0 * np.sqrt(n), 2.0 * np.sqrt(n), size=(1, n, 2))
+    live = rng.random((1, n)) < alive
+    graph = world_metric_graph(positions, live, R_S)
+    los, herding = line_of_sight(graph, m)
+    velocities = rng.normal(size=(n, 3))
+    if far:
+        velocities[0, 0] = 1e7  # beyond OBS_LIMIT: clipped
+    centre = VirtualCentre(positions[0] + rng.normal(size=(n, 2)), rng.normal(size=(n, 2)), rng.normal(size=(n, 2)))
+    relative = rng.normal(size=(los.i.size, 2)) if measured else None
+    args = (ObservationLayout(m), velocities, rng.normal(size=n), centre, positions[0], los, herding, live[0])
+    got = build_observations(*args, measured_relative=relative)
+    want = oracle.build_observations(*args, measured_relative=relative)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, want)
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.int64])

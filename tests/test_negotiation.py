@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from conftest import hex_lattice
+from oracles.negotiation_numpy import adjacency_matrix, negotiation_operator
 
 from herdsim.controllers.base import ReferenceSample
 from herdsim.controllers.graph import metric_graph
@@ -10,7 +11,6 @@ from herdsim.controllers.negotiation import (
     NegotiationParams,
     Negotiator,
     VirtualCentre,
-    adjacency_matrix,
     negotiation_acceleration,
     velocity_gain,
 )
@@ -129,8 +129,9 @@ def test_reference_without_informed_robot_is_rejected():
 
 @pytest.mark.parametrize("tracking", [False, True])
 def test_operator_equals_the_equations(rng, tracking):
-    """The assembled operator K (used every sub-step) equals eqs. 3 / 8a / 8b term by term."""
-    from herdsim.controllers.negotiation import negotiation_operator, reference_forcing
+    """The oracle's operator K equals eqs. 3 / 8a / 8b term by term (so the compiled sub-steps, checked
+    against K in test_negotiation_kernel.py, follow the paper's equations)."""
+    from herdsim.controllers.negotiation import reference_forcing
 
     p = jittered_lattice(rng, rings=2)
     p[0] += 100.0  # an isolated robot: γ = 0
@@ -154,8 +155,8 @@ def test_operator_equals_the_equations(rng, tracking):
                                   negotiation_operator(g, params, informed, tracking, dense=False).toarray())
 
 
-def test_operator_is_reused_only_while_the_links_stay_the_same(rng):
-    """The cached operator gives the same estimates as a fresh one, and a changed link set rebuilds it."""
+def test_row_coefficients_are_reused_only_while_the_links_stay_the_same(rng):
+    """The cached coefficients give the same estimates as fresh ones, and a changed link set rebuilds them."""
     p = jittered_lattice(rng, rings=2)
     informed = rng.random(len(p)) < 0.3
     cached, fresh = Negotiator(NegotiationParams(substeps=5)), Negotiator(NegotiationParams(substeps=5))
@@ -168,8 +169,8 @@ def test_operator_is_reused_only_while_the_links_stay_the_same(rng):
             q[0] += 100.0
         graph = metric_graph(q, 8.4)
         got = cached.step(graph, 0.02 * k, 0.02)
-        fresh._operator = None
+        fresh._rows = None
         expect = fresh.step(metric_graph(q, 8.4), 0.02 * k, 0.02)
         np.testing.assert_array_equal(got.p_hat, expect.p_hat)
         np.testing.assert_array_equal(got.a_hat, expect.a_hat)
-    assert cached._operator[0] is not None and cached._operator[2].shape == (len(p), 3 * len(p))
+    assert cached._rows[2].ptr.shape == (len(p) + 1,) and cached._rows[2].ptr[-1] == graph.i.size

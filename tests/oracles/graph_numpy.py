@@ -36,3 +36,37 @@ def first_min_per_key(key: np.ndarray, values: np.ndarray, n_keys: int) -> np.nd
     chosen = np.zeros(key.size, dtype=bool)
     chosen[candidates] = True
     return chosen
+
+
+def line_of_sight(graph, n_sectors: int = 6, heading=0.0):
+    """The numpy line-of-sight selection and roles (sector keys, first minimum per key, occupied count)."""
+    from herdsim.controllers.graph import sector_index
+
+    heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[graph.i]
+    key = graph.i * n_sectors + sector_index(graph.azimuth, n_sectors, heading_e)
+    los = graph._take(np.flatnonzero(first_min_per_key(key, graph.distance, graph.n * n_sectors)))
+    return los, np.bincount(los.i, minlength=graph.n) < n_sectors
+
+
+def build_observations(layout, velocities, altitude_error, centre, positions, los, herding, alive, heading=0.0,
+                       measured_relative=None):
+    """The numpy observation builder (one flat scatter of every line-of-sight edge into its sector)."""
+    from herdsim.controllers.graph import relative_velocities, sector_index
+    from herdsim.controllers.observation_layout import OBS_LIMIT
+
+    n, m = velocities.shape[0], layout.n_sectors
+    s = layout.slices
+    obs = np.zeros((n, layout.size), dtype=np.float32)
+    obs[:, :s["centre_acceleration"].stop] = np.concatenate(
+        (velocities, altitude_error[:, None], centre.p_hat - positions, centre.v_hat - velocities[:, :2],
+         centre.a_hat), axis=1)
+    obs[:, s["herding"]] = herding[:, None]
+    sector = sector_index(los.azimuth, m, heading)
+    flat = (los.i * layout.size)[:, None] + layout.sector_columns[sector]
+    if measured_relative is None:
+        measured_relative = relative_velocities(los, velocities[:, :2])
+    obs.reshape(-1)[flat] = np.concatenate((los.offset[:, :2], measured_relative, np.ones((los.i.size, 1))), axis=1)
+    if not alive.all():
+        obs[~alive] = 0.0
+    np.minimum(obs, OBS_LIMIT, out=obs)
+    return np.maximum(obs, -OBS_LIMIT, out=obs)
