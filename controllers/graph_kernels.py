@@ -313,14 +313,15 @@ GRAPH_KERNELS = (dense_world_edges, segment_min_into, negotiation_substeps,
 
 
 def warm_up(say: Callable[[str], None] | None = None) -> float:
-    """Compile (or load from numba's cache) the graph kernels with one-robot calls; return seconds.
+    """Compile (or load from numba's cache) the swarm-step kernels with one-robot calls; return seconds.
 
-    ``say`` gets one line before a compilation from scratch (a cold cache: about 3 s on 2 cores), none when
+    ``say`` gets one line before a compilation from scratch (a cold cache: about 5 s on 2 cores), none when
     the machine code is loaded from the cache.
     """
     start = time.perf_counter()
     if say is not None and not all(kernel.signatures or cached_on_disk(kernel) for kernel in GRAPH_KERNELS):
-        say("compiling the neighbour-graph kernels (numba, first run only; cached afterwards) ...")
+        say("compiling the swarm kernels: graph, negotiation, observations, law (numba, first run only; "
+            "cached afterwards) ...")
     dense_world_edges(np.zeros((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0)
     one = np.zeros(1, dtype=np.int64)
     segment_min_into(np.zeros(1), one, np.zeros(1))  # nearest distances
