@@ -12,8 +12,10 @@ then the strict ``‖p_j − p_i‖ < r`` of eq. 2 on the square root.
 
 :func:`negotiation_substeps` runs every negotiation sub-step of a control step in one call, straight from
 the edge list (the numpy protocol matrix it replaced is the oracle in ``tests/oracles/negotiation_numpy.py``),
-and :func:`shepherding_on_observations` is the shepherding law read from the drones' observations (the
-numpy version is ``tests/oracles/policy_numpy.py``).
+:func:`line_of_sight_edges` and :func:`fill_observations` give the sectors, roles and observations,
+:func:`shepherding_on_observations` is the shepherding law read from the drones' observations and
+:func:`reward_terms_into` the reward terms (numpy versions: ``tests/oracles/policy_numpy.py``,
+``graph_numpy.py``, ``reward_numpy.py``).
 """
 
 from __future__ import annotations
@@ -84,14 +86,6 @@ def dense_world_edges(
                 azimuth[e] = math.atan2(offset[e, 1], offset[e, 0])
                 e += 1
     return i, j, offset, distance, azimuth
-
-
-@numba.njit(cache=True, nogil=True)
-def segment_min_into(out: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
-    """``out[index[e]] = min(out[index[e]], values[e])`` for every e, in place (``np.minimum.at``)."""
-    for e in range(index.size):
-        if values[e] < out[index[e]]:
-            out[index[e]] = values[e]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -208,6 +202,79 @@ def shepherding_on_observations(
         out[i, 1] = uy
 
 
+@numba.njit(cache=True, nogil=True)
+def _root(parent: np.ndarray, a: int) -> int:
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]  # path halving
+        a = parent[a]
+    return a
+
+
+@numba.njit(cache=True, nogil=True)
+def reward_terms_into(
+    positions: np.ndarray, velocities: np.ndarray, acceleration: np.ndarray, altitude_error: np.ndarray,
+    alive: np.ndarray, acted: np.ndarray, terminated: np.ndarray, p_c: np.ndarray, v_c: np.ndarray,
+    los_i: np.ndarray, los_distance: np.ndarray, graph_i: np.ndarray, graph_j: np.ndarray, weights: np.ndarray,
+    scales: np.ndarray, out: np.ndarray,
+) -> None:
+    """The weighted reward terms of every drone of every world (``herdsim.envs.benchmark.tasks``), into ``out``.
+
+    Args:
+        positions, velocities, acceleration: ``(B, n, 2)`` swarm units.
+        altitude_error: ``(B, n)``; alive, acted, terminated: ``(B, n)`` bool.
+        p_c, v_c: ``(B, 2)`` each world's target centre and velocity.
+        los_i, los_distance: line-of-sight edges over the ``B n`` nodes (nearest distances).
+        graph_i, graph_j: metric edges over the ``B n`` nodes (connected components).
+        weights: ``(8,)`` term weights in ``REWARD_TERMS`` order.
+        scales: ``(5,)`` d_safe, speed scale, altitude tolerance, a_max, r_s.
+        out: ``(8, B, n)`` float64, written: ``−weight · penalty`` for drones that acted, 0 otherwise.
+    """
+    worlds, n = alive.shape
+    safe, speed, tolerance, a_max, r_s = scales[0], scales[1], scales[2], scales[3], scales[4]
+    nodes = worlds * n
+    nearest = np.full(nodes, r_s)
+    for e in range(los_i.size):
+        if los_distance[e] < nearest[los_i[e]]:
+            nearest[los_i[e]] = los_distance[e]
+    parent = np.arange(nodes)
+    for e in range(graph_i.size):
+        ra, rb = _root(parent, graph_i[e]), _root(parent, graph_j[e])
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    size = np.zeros(nodes, dtype=np.int64)
+    for a in range(nodes):
+        size[_root(parent, a)] += 1
+    for w in range(worlds):
+        count = 0
+        total = 0.0
+        for a in range(n):
+            if alive[w, a]:
+                count += 1
+                total += nearest[w * n + a]
+        live = max(count, 1)
+        mean_nearest = total / live if count > 0 else r_s
+        spacing = 2.0 * safe
+        radius = spacing * math.sqrt(live * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * spacing
+        for a in range(n):
+            node = w * n + a
+            gx, gy = positions[w, a, 0] - p_c[w, 0], positions[w, a, 1] - p_c[w, 1]
+            sx, sy = velocities[w, a, 0] - v_c[w, 0], velocities[w, a, 1] - v_c[w, 1]
+            ax, ay = acceleration[w, a, 0], acceleration[w, a, 1]
+            penalty = (
+                math.sqrt(gx * gx + gy * gy) / (2.0 * radius),
+                1.0 - nearest[node] / safe,
+                abs(nearest[node] - mean_nearest) / safe,
+                math.sqrt(sx * sx + sy * sy) / speed,
+                (ax * ax + ay * ay) / (a_max * a_max),
+                1.0 - size[_root(parent, node)] / live,
+                abs(altitude_error[w, a]) / tolerance,
+            )
+            scale = 1.0 if acted[w, a] else 0.0
+            for k in range(7):
+                out[k, w, a] = min(max(penalty[k], 0.0), 1.0) * (-weights[k] * scale)
+            out[7, w, a] = (1.0 if terminated[w, a] else 0.0) * (-weights[7] * scale)
+
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -307,8 +374,8 @@ def fill_observations(
                 obs[r, c] = -limit
 
 
-GRAPH_KERNELS = (dense_world_edges, segment_min_into, negotiation_substeps,
-                 shepherding_on_observations, line_of_sight_edges, fill_observations)
+GRAPH_KERNELS = (dense_world_edges, negotiation_substeps,
+                 shepherding_on_observations, line_of_sight_edges, fill_observations, reward_terms_into)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -324,8 +391,6 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
             "cached afterwards) ...")
     dense_world_edges(np.zeros((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0)
     one = np.zeros(1, dtype=np.int64)
-    segment_min_into(np.zeros(1), one, np.zeros(1))  # nearest distances
-    segment_min_into(one.copy(), one, one)  # component labels
     rows, x = np.zeros(1), np.zeros((1, 2))
     negotiation_substeps(np.zeros(2, dtype=np.int64), one[:0], 1.0, rows, rows, rows, rows, np.zeros((0, 1, 2)), 0.1,
                          1, x, x.copy(), x.copy(), x.copy())
@@ -334,6 +399,9 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                                 np.zeros((1, 2), dtype=np.float32))
     line_of_sight_edges(one, rows, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
     flags = np.ones(1, dtype=np.bool_)
+    reward_terms_into(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1)), flags[None],
+                      flags[None], flags[None], x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(8), np.ones(5),
+                      np.zeros((8, 1, 1)))
     fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, rows, np.zeros((0, 2)), 0.0,
                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     return time.perf_counter() - start

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from oracles import graph_numpy as oracle
 
 from herdsim.controllers.graph import line_of_sight, metric_graph, world_metric_graph
-from herdsim.controllers.graph_kernels import dense_world_edges, segment_min_into
+from herdsim.controllers.graph_kernels import dense_world_edges
 from herdsim.controllers.negotiation import VirtualCentre
 from herdsim.controllers.observation_layout import ObservationLayout, build_observations
 
@@ -102,15 +102,4 @@ def test_observation_kernel_equals_the_numpy_builder(seed, n, m, alive, measured
     got = build_observations(*args, measured_relative=relative)
     want = oracle.build_observations(*args, measured_relative=relative)
     assert got.dtype == np.float32
-    np.testing.assert_array_equal(got, want)
-
-
-@pytest.mark.parametrize("dtype", [np.float64, np.int64])
-def test_segment_min_into_equals_numpy_minimum_at(dtype):
-    rng = np.random.default_rng(1)
-    index = rng.integers(0, 30, size=500)
-    values = rng.integers(-100, 100, size=500).astype(dtype)
-    got, want = np.full(30, 50, dtype=dtype), np.full(30, 50, dtype=dtype)
-    segment_min_into(got, index, values)
-    np.minimum.at(want, index, values)
     np.testing.assert_array_equal(got, want)

@@ -46,7 +46,7 @@ import numpy as np
 
 from herdsim.controllers.base import Reference, ReferenceSample, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
-from herdsim.controllers.graph_kernels import segment_min_into
+from herdsim.controllers.graph_kernels import reward_terms_into
 from herdsim.envs.benchmark.scenarios import (
     INFORMED_FRACTION,
     SCENARIOS,
@@ -253,32 +253,6 @@ def compact_radius(n: int | np.ndarray, spacing: float) -> float | np.ndarray:
     return spacing * np.sqrt(np.maximum(n, 1) * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * spacing
 
 
-def nearest_distances(los: NeighbourGraph, r_s: float) -> np.ndarray:
-    """``(n,)`` nearest-neighbour distances within r_s (the nearest neighbour is always a line-of-sight
-    one); r_s for a drone without neighbours."""
-    nearest = np.full(los.n, float(r_s))
-    segment_min_into(nearest, los.i, los.distance)
-    return nearest
-
-
-def component_sizes(graph: NeighbourGraph) -> np.ndarray:
-    """``(n,)`` size of the connected component of each node of a symmetric ``graph``.
-
-    Min-label propagation with pointer jumping: every node takes the smallest label among itself and its
-    neighbours, then the label of its label; labels only decrease, and at the fixed point each component
-    carries its smallest node index. A few sweeps over the edges for compact swarms, no sparse matrix.
-    """
-    labels = np.arange(graph.n)
-    while True:
-        new = labels.copy()
-        segment_min_into(new, graph.i, labels[graph.j])
-        new = new[new]
-        if np.array_equal(new, labels):
-            break
-        labels = new
-    return np.bincount(labels, minlength=graph.n)[labels]
-
-
 def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarray:
     """The weighted reward terms of every drone (zero for drones that did not act this step).
 
@@ -294,27 +268,21 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
         ``(len(REWARD_TERMS), ..., n)`` float64, one row per term in :data:`REWARD_TERMS` order; the sums
         over the first axis are the rewards.
     """
-    alive = ctx.alive
-    count = alive.sum(axis=-1)[..., None]  # (..., 1) live drones per world
-    n_alive = np.maximum(count, 1)
-    p_c, v_c = ctx.target
-    radius = compact_radius(n_alive, 2.0 * params.safe_distance)
-    nearest = nearest_distances(ctx.los, r_s).reshape(alive.shape)
-    mean_nearest = np.where(count > 0, (nearest * alive).sum(axis=-1, keepdims=True) / n_alive, float(r_s))
-    # squared norms of the cohesion gap, the velocity slip and the realised acceleration, in one pass
-    vectors = np.stack((ctx.positions - p_c[..., None, :], ctx.velocities - v_c[..., None, :], ctx.acceleration))
-    squared = np.einsum("...d,...d->...", vectors, vectors)  # (3, ..., n)
-    penalty = np.empty((len(REWARD_TERMS), *alive.shape))  # each row in [0, 1], order of REWARD_TERMS
-    penalty[0] = np.sqrt(squared[0]) / (2.0 * radius)
-    penalty[1] = 1.0 - nearest / params.safe_distance
-    penalty[2] = np.abs(nearest - mean_nearest) / params.safe_distance
-    penalty[3] = np.sqrt(squared[1]) / params.speed_scale
-    penalty[4] = squared[2] / ctx.max_acceleration**2
-    penalty[5] = 1.0 - component_sizes(ctx.graph).reshape(alive.shape) / n_alive
-    penalty[6] = np.abs(ctx.altitude_error) / params.altitude_tolerance
-    np.clip(penalty, 0.0, 1.0, out=penalty)
-    penalty[7] = ctx.terminated
-    return penalty * (-params.weights.reshape(-1, *(1,) * alive.ndim) * ctx.acted)
+    alive = np.asarray(ctx.alive, dtype=bool)
+    shape, n = alive.shape, alive.shape[-1]
+
+    def per_world(x: np.ndarray, dtype: type = float, tail: tuple[int, ...] = ()) -> np.ndarray:
+        return np.ascontiguousarray(np.asarray(x, dtype=dtype).reshape(-1, n, *tail))
+
+    p_c, v_c = (np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1, 2)) for x in ctx.target)
+    out = np.empty((len(REWARD_TERMS), alive.size // n, n))
+    scales = np.array([params.safe_distance, params.speed_scale, params.altitude_tolerance, ctx.max_acceleration,
+                       r_s], dtype=float)
+    reward_terms_into(per_world(ctx.positions, tail=(2,)), per_world(ctx.velocities, tail=(2,)),
+                      per_world(ctx.acceleration, tail=(2,)), per_world(ctx.altitude_error), per_world(alive, bool),
+                      per_world(ctx.acted, bool), per_world(ctx.terminated, bool), p_c, v_c, ctx.los.i,
+                      np.ascontiguousarray(ctx.los.distance), ctx.graph.i, ctx.graph.j, params.weights, scales, out)
+    return out.reshape(len(REWARD_TERMS), *shape)
 
 
 def terminations(
