@@ -225,9 +225,10 @@ def reward_terms_into(
         p_c, v_c: ``(B, 2)`` each world's target centre and velocity.
         los_i, los_distance: line-of-sight edges over the ``B n`` nodes (nearest distances).
         graph_i, graph_j: metric edges over the ``B n`` nodes (connected components).
-        weights: ``(8,)`` term weights in ``REWARD_TERMS`` order.
+        weights: ``(9,)`` term weights in ``REWARD_TERMS`` order.
         scales: ``(5,)`` d_safe, speed scale, altitude tolerance, a_max, r_s.
-        out: ``(8, B, n)`` float64, written: ``−weight · penalty`` for drones that acted, 0 otherwise.
+        out: ``(9, B, n)`` float64, written for drones that acted (0 otherwise): ``−weight · penalty`` for the
+            seven penalties and the termination, ``+weight`` for ``alive`` unless the drone terminated.
     """
     worlds, n = alive.shape
     safe, speed, tolerance, a_max, r_s = scales[0], scales[1], scales[2], scales[3], scales[4]
@@ -273,6 +274,7 @@ def reward_terms_into(
             for k in range(7):
                 out[k, w, a] = min(max(penalty[k], 0.0), 1.0) * (-weights[k] * scale)
             out[7, w, a] = (1.0 if terminated[w, a] else 0.0) * (-weights[7] * scale)
+            out[8, w, a] = (0.0 if terminated[w, a] else 1.0) * (weights[8] * scale)
 
 
 TWO_PI = 2.0 * math.pi
@@ -400,8 +402,8 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     line_of_sight_edges(one, rows, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
     flags = np.ones(1, dtype=np.bool_)
     reward_terms_into(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1)), flags[None],
-                      flags[None], flags[None], x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(8), np.ones(5),
-                      np.zeros((8, 1, 1)))
+                      flags[None], flags[None], x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(9), np.ones(5),
+                      np.zeros((9, 1, 1)))
     fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, rows, np.zeros((0, 2)), 0.0,
                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     return time.perf_counter() - start

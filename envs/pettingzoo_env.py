@@ -77,10 +77,11 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
     clipped to ±1e6. ``state()`` (``state_space``) is a global state for centralised critics.
 
     **Reward**: the sum of the named terms of :mod:`herdsim.envs.benchmark.tasks` — cohesion, separation,
-    uniformity, alignment, effort, connectivity (team), altitude, termination — each reported in
-    ``infos[agent]["reward_terms"]``; every term is a weight (``rewards``) times a dimensionless value in [−1, 0]
-    with its scale in that module's docstring (cohesion: the distance to the target centre over twice the compact
-    radius, pulling until the swarm is packed; separation and uniformity: over d_safe). Its optimum is that of the
+    uniformity, alignment, effort, connectivity (team), altitude, termination and the ``alive`` bonus — each
+    reported in ``infos[agent]["reward_terms"]``; every penalty is a weight (``rewards``) times a dimensionless
+    value in [−1, 0], with its scale in that module's docstring (cohesion: the distance to the target centre
+    over twice the compact radius, pulling until the swarm is packed; separation and uniformity: over d_safe),
+    and ``alive`` is +weight on every step a drone stays in the episode. Its optimum is that of the
     normalised score of :mod:`herdsim.envs.benchmark.score` (0 = idle, 1 = the shepherding scheme).
 
     **Tasks** (``task``): ``aggregate`` (one integrated, uniform, stable swarm), ``track`` (follow a

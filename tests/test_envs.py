@@ -183,7 +183,8 @@ def test_reward_terms_sum_to_reward(task):
             terms = infos[agent]["reward_terms"]
             assert list(terms) == list(REWARD_TERMS)
             assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
-            assert all(v <= 0.0 for v in terms.values())
+            assert all(v <= 0.0 for k, v in terms.items() if k != "alive")  # penalties
+            assert terms["alive"] == (0.0 if terms["termination"] < 0.0 else 1.0)  # the bonus, not when leaving
             seen_nonzero |= {k for k, v in terms.items() if v != 0.0}
     assert {"uniformity", "alignment", "effort"} <= seen_nonzero
     gym_env = HerdGymEnv(n_drones=10, task=task)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from oracles import reward_numpy as oracle
 
 from herdsim.controllers.graph import line_of_sight, world_metric_graph
-from herdsim.envs.benchmark.tasks import RewardParams, StepContext, reward_terms
+from herdsim.envs.benchmark.tasks import REWARD_TERMS, RewardParams, StepContext, reward_terms
 from herdsim.envs.core import without
 
 R_S = 8.4
@@ -47,7 +47,7 @@ def test_one_world_without_a_world_axis():
                        ctx.los, ctx.acted[0], ctx.alive[0], ctx.terminated[0], (ctx.target[0][0], ctx.target[1][0]),
                        4.0)
     got = reward_terms(flat, RewardParams(), R_S)
-    assert got.shape == (8, 30)
+    assert got.shape == (len(REWARD_TERMS), 30)
     np.testing.assert_array_equal(got, reward_terms(ctx, RewardParams(), R_S)[:, 0])
     np.testing.assert_allclose(got, oracle.reward_terms(flat, RewardParams(), R_S), rtol=0, atol=1e-10)
 

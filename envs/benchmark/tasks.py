@@ -8,9 +8,10 @@ the world is ``scale`` times larger), horizontal vectors are ``(n, 2)``.
     episode = task.episode(rng, n=10, scenario=None, r_s=8.4, altitude=20.0, ground=0.0)
     terms = reward_terms(context, RewardParams(), r_s=8.4)  # (len(REWARD_TERMS), n) weighted terms; sum = reward
 
-Reward terms (each a weight times a value in [-1, 0], so a step's reward lies in [-Σ weights, 0]). Every
-term is a dimensionless ratio with its scale written beside it; R = :func:`compact_radius` of the live drones
-at 2 d_safe spacing (8.5 m for n = 20 at d_safe = 1.5 m):
+Reward terms: seven penalties, each a weight times a value in [-1, 0], the termination penalty and an
+``alive`` bonus, so a step's reward lies in [-Σ penalty weights, alive]. Every term is a dimensionless ratio
+with its scale written beside it; R = :func:`compact_radius` of the live drones at 2 d_safe spacing (8.5 m
+for n = 20 at d_safe = 1.5 m):
 
 - ``cohesion``: −min(1, ‖p_i − c‖/(2R)), c the task's target centre (aggregate: the centroid of the live
   drones; track and mission: the reference p_t(t)). Linear from the centre out, no dead zone: it keeps
@@ -25,15 +26,20 @@ at 2 d_safe spacing (8.5 m for n = 20 at d_safe = 1.5 m):
 - ``connectivity``: |component of i|/n_live − 1 (0 while the swarm is one connected group).
 - ``altitude``: −min(1, |z_i − z_ref,i|/altitude_tolerance) (always 0 on the point-mass backend).
 - ``termination``: −1 on the step a drone terminates (crash, collision or leaving the arena).
+- ``alive``: +1 on every step a drone acts and does not terminate (Gymnasium's ``healthy_reward``). The
+  penalties are ≤ 0, so without it a drone that leaves early stops paying them: at γ = 0.99 colliding at once
+  (−10) was worth more than living on (−25 for the shepherding scheme, −60 standing still).
 
 The optimum of the sum is the score's optimum: one connected group packed as tightly as d_safe allows
-around the target centre, at even spacing, at rest (or at the reference velocity), with no drone lost.
+around the target centre, at even spacing, at rest (or at the reference velocity), with no drone lost; and
+getting there pays within the discount horizon. With ``alignment`` at 0.5 it did not: moving 1 m at any speed
+cost 12.5 (0.25 per step at 1 m/s), more than the ≈ 6 that being 1 m nearer the centre earns within
+γ = 0.99's 100-step horizon, so the shepherding scheme's discounted return from the start (−64.8) was below
+standing still (−59.7) and PPO learned to stand still. At 0.05 (as ``effort``) the scheme's is −44.6.
 Measured as ``return / steps`` of ``herdsim bench --policies idle random shepherding --sizes 20 --seeds 0-4``
-(point masses, 30 s ``aggregate`` episodes; the mean per-step team reward): idle −0.60 (cohesion −0.39,
-uniformity −0.21), random −1.54, shepherding −0.29 (cohesion −0.21, uniformity −0.04, alignment −0.04).
-Before this definition (cohesion −clip((‖p_i − c‖ − R)/R, 0, 1), zero anywhere inside R, and uniformity
-over d̄) the same runs gave −0.16 (cohesion only −0.06: idle's drones mostly sat inside R already), −1.21
-and −0.07.
+(point masses, 30 s ``aggregate`` episodes; the mean per-step team reward, ``alive`` included): idle
++0.40, random −0.48, shepherding +0.75. With ``alignment`` 0.5 and no ``alive`` term the same runs gave
+−0.60, −1.54 and −0.29 (and, before cohesion pulled all the way in, −0.16, −1.21 and −0.07).
 """
 
 from __future__ import annotations
@@ -58,6 +64,7 @@ from herdsim.envs.benchmark.scenarios import (
 
 REWARD_TERMS = (
     "cohesion", "separation", "uniformity", "alignment", "effort", "connectivity", "altitude", "termination",
+    "alive",
 )
 """Names of the reward terms, in the order they are reported."""
 
@@ -76,8 +83,9 @@ class RewardParams:
     """Weight of keeping the nearest neighbour beyond ``safe_distance``."""
     uniformity: float = 0.5
     """Weight of the nearest-neighbour distance's deviation from the swarm mean, in units of d_safe."""
-    alignment: float = 0.5
-    """Weight of matching the target velocity."""
+    alignment: float = 0.05
+    """Weight of matching the target velocity (small: moving towards the group must pay within the discount
+    horizon; the tracking error is the cohesion term's)."""
     effort: float = 0.05
     """Weight of the realised horizontal acceleration."""
     connectivity: float = 1.0
@@ -86,6 +94,8 @@ class RewardParams:
     """Weight of holding the altitude reference."""
     termination: float = 10.0
     """Penalty on the step a drone terminates."""
+    alive: float = 1.0
+    """Bonus on every step a drone acts and does not terminate (living must be worth more than leaving)."""
     safe_distance: float = 1.5
     """d_safe in swarm units: nearer neighbours are penalised (r_b of the paper)."""
     speed_scale: float = 2.0

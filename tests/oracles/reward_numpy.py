@@ -57,4 +57,5 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
     penalty[6] = np.abs(ctx.altitude_error) / params.altitude_tolerance
     np.clip(penalty, 0.0, 1.0, out=penalty)
     penalty[7] = ctx.terminated
+    penalty[8] = np.asarray(ctx.terminated, dtype=float) - 1.0  # the alive bonus: −(−1) · weight
     return penalty * (-params.weights.reshape(-1, *(1,) * alive.ndim) * ctx.acted)
