@@ -17,13 +17,10 @@ the PettingZoo authors' own adapter, so the env goes in unchanged. MAPPO (BenchM
 centralised critic, but this task's team signals (connectivity, a shared episode end) are already in
 every drone's reward and observation, and shared PPO is the standard strong baseline for such swarms.
 
-Two training choices, both applied here in a PettingZoo wrapper (:class:`TeamEpisode`), not in the env:
-
-- **team episode**: the episode ends for every drone when any drone is lost (collision, leaving the
-  arena), so a loss costs the whole swarm its future and no slot trains on a dead drone's zero rows;
-- **alive bonus**: every live step earns ``alive_bonus`` (default: the sum of the per-step reward
-  weights), so a live step never scores below zero. Without it, each step of the env's reward is in
-  [−Σw, 0] and losing a drone (−10 once) beats living on: early PPO runs learnt to collide.
+One training choice, applied here in a PettingZoo wrapper (:class:`TeamEpisode`), not in the env:
+**team episode**: the episode ends for every drone when any drone is lost (collision, leaving the arena),
+so a loss costs the whole swarm its future and no slot trains on a dead drone's zero rows. (The alive bonus
+this wrapper used to add, after early PPO runs learnt to collide, is now the env's own ``alive`` reward term.)
 
 Curriculum over swarm size: one stage per entry of ``--sizes``, each an equal share of the steps; the
 default ``10 20 20`` trains a third of the run on 10 drones, then two thirds on 20. ``--agents`` slots
@@ -70,8 +67,6 @@ class Args:
         "help": "curriculum: one stage per entry, an equal share of the steps each, in order"})
     agents: int = field(default=40, metadata={"help": "drone slots per step (a multiple of every size)"})
     episode_seconds: float = field(default=30.0, metadata={"help": "training episode length, s"})
-    alive_bonus: float | None = field(default=None, metadata={
-        "help": "reward per live step (default: the sum of the per-step reward weights)"})
     team_episode: bool = field(default=True, metadata={"help": "end the episode for all on any loss"})
     hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "hidden widths of actor and critic"})
     learning_rate: float = field(default=3e-4, metadata={"help": "Adam step size at the start"})
@@ -209,9 +204,9 @@ class TeamEpisode(BaseParallelWrapper):
     summary under ``"herd_episode"``.
     """
 
-    def __init__(self, env, alive_bonus: float, team: bool) -> None:
+    def __init__(self, env, team: bool) -> None:
         super().__init__(env)
-        self.alive_bonus, self.team = float(alive_bonus), team
+        self.team = team
         self._zero = np.zeros(env.observation_space(env.possible_agents[0]).shape, dtype=np.float32)
         self._return = 0.0
 
@@ -232,7 +227,7 @@ class TeamEpisode(BaseParallelWrapper):
         for a in self.possible_agents:
             live = a in obs
             out_obs[a] = obs[a] if live else self._zero
-            out_rew[a] = rewards[a] + self.alive_bonus * (not terms[a]) if live else 0.0
+            out_rew[a] = rewards[a] if live else 0.0
             out_term[a] = (not live) or terms[a] or (ended and bool(lost) and self.team)
             out_trunc[a] = ended and not out_term[a]
             out_info[a] = infos.get(a, {})
@@ -248,14 +243,14 @@ class TeamEpisode(BaseParallelWrapper):
         return out_obs, out_rew, out_term, out_trunc, out_info
 
 
-def make_vec_env(n: int, copies: int, seeds: list[int], args: Args, alive_bonus: float):
+def make_vec_env(n: int, copies: int, seeds: list[int], args: Args):
     """``copies`` swarms of ``n`` drones as one SB3 VecEnv with ``n × copies`` slots (not normalised)."""
-    return sb3_vec_env(copies, seeds=seeds, alive_bonus=alive_bonus, team=args.team_episode, backend="pointmass",
+    return sb3_vec_env(copies, seeds=seeds, team=args.team_episode, backend="pointmass",
                        task="aggregate", n_drones=n, episode_seconds=args.episode_seconds)
 
 
-def sb3_vec_env(copies: int, *, seed: int = 0, seeds: list[int] | None = None, alive_bonus: float = 0.0,
-                team: bool = True, **config: Any):
+def sb3_vec_env(copies: int, *, seed: int = 0, seeds: list[int] | None = None, team: bool = True,
+                **config: Any):
     """``copies`` independent swarms as one Stable-Baselines3 VecEnv with one slot per drone (parameter sharing).
 
     Each copy is its own :class:`~herdsim.envs.pettingzoo_env.HerdParallelEnv` (``config``: the fields of
@@ -276,18 +271,10 @@ def sb3_vec_env(copies: int, *, seed: int = 0, seeds: list[int] | None = None, a
     def factory(copy_seed: int):
         def make():
             penv = HerdParallelEnv(**config, seed=copy_seed)
-            return ss.pettingzoo_env_to_vec_env_v1(TeamEpisode(penv, alive_bonus, team))
+            return ss.pettingzoo_env_to_vec_env_v1(TeamEpisode(penv, team))
         return make
 
     return SB3VecEnvWrapper(ConcatVecEnv([factory(s) for s in seeds]))
-
-
-def default_alive_bonus() -> float:
-    """Sum of the per-step reward weights (all but the one-off termination penalty)."""
-    from herdsim.envs.benchmark.tasks import REWARD_TERMS, RewardParams
-
-    params = RewardParams()
-    return float(sum(getattr(params, name) for name in REWARD_TERMS if name != "termination"))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -522,7 +509,6 @@ def train(args: Args) -> Trained:
     set_random_seed(args.seed)
     out = ensure_writable_dir(args.out)
     checkpoint = Path(args.checkpoint) if args.checkpoint else out / "policy.pt"
-    alive_bonus = default_alive_bonus() if args.alive_bonus is None else args.alive_bonus
     copies = [args.agents // n for n in args.sizes]
     env_seeds = np.random.SeedSequence(args.seed).generate_state(sum(copies)).tolist()
     meta: dict[str, Any] = {
@@ -530,7 +516,7 @@ def train(args: Args) -> Trained:
         "algorithm": "PPO, parameters shared over drones (stable-baselines3 "
                      f"{stable_baselines3.__version__}, SuperSuit vector env, VecNormalize)",
         "args": {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(args).items()},
-        "alive_bonus": alive_bonus, "hardware": hardware(),
+        "hardware": hardware(),
     }
     deadline = None if args.max_minutes is None else time.monotonic() + 60.0 * args.max_minutes
     logger = configure(str(out), ["csv"])
@@ -543,7 +529,7 @@ def train(args: Args) -> Trained:
         first = sum(copies[:stage])
         with warnings.catch_warnings():  # SB3 asks each VecEnv for a render_mode; SuperSuit's has none
             warnings.filterwarnings("ignore", message="The `render_mode` attribute is not defined")
-            vec = make_vec_env(n, copies[stage], env_seeds[first:first + copies[stage]], args, alive_bonus)
+            vec = make_vec_env(n, copies[stage], env_seeds[first:first + copies[stage]], args)
             stage_env = VecNormalize(vec, gamma=args.gamma, clip_obs=10.0)
         if venv is not None:  # carry the running statistics over
             stage_env.obs_rms, stage_env.ret_rms = venv.obs_rms, venv.ret_rms

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from herdsim.controllers.policies import SCRIPTED_POLICIES, scripted_policy
-from herdsim.envs.benchmark.tasks import REWARD_TERMS, TASKS
+from herdsim.envs.benchmark.tasks import REWARD_TERMS, TASKS, RewardParams
 from herdsim.envs.core import SwarmCore
 from herdsim.envs.swarm_env import BACKENDS, SwarmEnvConfig
 
@@ -53,7 +53,7 @@ def test_every_task_backend_and_scripted_policy(backend, task, policy_name):
     obs, reward, state = run["obs"], run["reward"], run["state"]
     assert obs.dtype == np.float32 and np.isfinite(obs).all()
     assert np.all(obs >= core.obs_low) and np.all(obs <= core.obs_high)
-    assert np.isfinite(reward).all() and reward.max() <= 0.0  # every term is a penalty
+    assert np.isfinite(reward).all() and reward.max() <= RewardParams().alive  # penalties ≤ 0 plus the alive bonus
     low, high = core.state_bounds()
     assert np.isfinite(state).all() and np.all(state >= low) and np.all(state <= high)
     assert not np.array_equal(obs[0, 0], obs[0, 1]), "worlds of different seeds must start differently"

@@ -33,7 +33,6 @@ from herdsim.scripts.train import (  # noqa: E402
     Args,
     TeamEpisode,
     command_line,
-    default_alive_bonus,
     save_actor,
     train,
 )
@@ -125,19 +124,17 @@ def test_checkpoints_never_unpickle_objects(tmp_path):
         load_actor(tmp_path / "other.pt")
 
 
-def test_team_episode_ends_for_everyone_on_a_loss_and_adds_the_alive_bonus():
-    bonus = default_alive_bonus()
-    assert bonus == pytest.approx(4.55)
+def test_team_episode_ends_for_everyone_on_a_loss_and_passes_the_env_reward():
     # a collision distance above the start spacing: drones collide on the first step
     close = TeamEpisode(HerdParallelEnv(n_drones=6, termination=TerminationParams(collision_distance=4.5)),
-                        bonus, team=True)
+                        team=True)
     close.reset(seed=0)
     _, rewards, terms, truncs, infos = close.step({a: np.zeros(2, np.float32) for a in close.possible_agents})
     assert all(terms.values()) and not any(truncs.values()) and close.agents == []
     summary = infos["drone_0"]["herd_episode"]
     assert summary["lost"] >= 2 and summary["n"] == 6 and summary["seconds"] == pytest.approx(0.02)
-    assert min(rewards.values()) < -10 + bonus  # the lost drones pay the termination penalty
-    short = TeamEpisode(HerdParallelEnv(n_drones=6, episode_seconds=0.1), bonus, team=True)
+    assert min(rewards.values()) < -10  # the lost drones pay the termination penalty (and get no alive bonus)
+    short = TeamEpisode(HerdParallelEnv(n_drones=6, episode_seconds=0.1), team=True)
     short.reset(seed=0)
     raw = HerdParallelEnv(n_drones=6, episode_seconds=0.1)
     raw.reset(seed=0)
@@ -145,7 +142,7 @@ def test_team_episode_ends_for_everyone_on_a_loss_and_adds_the_alive_bonus():
     for _ in range(5):
         _, rewards, terms, truncs, infos = short.step(zero)
         _, raw_rewards, *_ = raw.step(zero)
-        assert rewards == pytest.approx({a: r + bonus for a, r in raw_rewards.items()})
+        assert rewards == pytest.approx(raw_rewards)
     assert all(truncs.values()) and not any(terms.values())
     assert all(infos[a]["TimeLimit.truncated"] for a in infos)
     assert infos["drone_0"]["herd_episode"]["lost"] == 0
