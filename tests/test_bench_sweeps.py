@@ -55,12 +55,12 @@ def test_sweep_grid_rows_degrade_resume_and_plot(tmp_path):
         assert row["failed"] == (2 if failure else 0) and row["alive"] == 8 - row["failed"]
         assert row["lost"] == row["failed"]  # nobody crashed or collided: the failures only
         assert row["success"] == 1 and row["components"] == 1.0  # the survivors hold together
-        # every axis changes the episode, each its own way (measured: ideal -90.63 per drone; the delay alone
-        # -90.71, the noise alone -91.35, both -91.47; with 2 of 8 drones failing half-way -79.7 to -80.1,
-        # since a failed drone adds no more per-step cost)
+        # every axis changes the episode, each its own way (measured: ideal 81.17 per drone; the delay alone
+        # 80.78, the noise alone 80.46, both 79.92; with 2 of 8 drones failing half-way 68.9 to 69.7, since a
+        # failed drone earns no more alive bonus: 2 drones x 75 steps x (1 - its ~0.4 of penalties) / 8)
         if failure:
-            assert ideal["return"] + 8.0 < row["return"] < ideal["return"] + 14.0
-            assert row["m2"] < ideal["m2"] - 0.3  # the six survivors gather tighter (3.14-3.19 m vs 3.62 m)
+            assert ideal["return"] - 14.0 < row["return"] < ideal["return"] - 8.0
+            assert row["m2"] < ideal["m2"] - 0.3  # the six survivors gather tighter (2.98-3.03 m vs 3.62 m)
         elif delay or noise:
             assert ideal["return"] - 2.0 < row["return"] < ideal["return"] - 0.03  # a worse radio or sensing costs
     late = rows[0.1, 0.0, 0.0]
