@@ -214,8 +214,8 @@ def _root(parent: np.ndarray, a: int) -> int:
 def reward_terms_into(
     positions: np.ndarray, velocities: np.ndarray, acceleration: np.ndarray, altitude_error: np.ndarray,
     alive: np.ndarray, acted: np.ndarray, terminated: np.ndarray, p_c: np.ndarray, v_c: np.ndarray,
-    los_i: np.ndarray, los_distance: np.ndarray, graph_i: np.ndarray, graph_j: np.ndarray, weights: np.ndarray,
-    scales: np.ndarray, out: np.ndarray,
+    los_i: np.ndarray, los_distance: np.ndarray, graph_i: np.ndarray, graph_j: np.ndarray, radius: np.ndarray,
+    weights: np.ndarray, scales: np.ndarray, out: np.ndarray,
 ) -> None:
     """The weighted reward terms of every drone of every world (``herdsim.envs.benchmark.tasks``), into ``out``.
 
@@ -225,6 +225,7 @@ def reward_terms_into(
         p_c, v_c: ``(B, 2)`` each world's target centre and velocity.
         los_i, los_distance: line-of-sight edges over the ``B n`` nodes (nearest distances).
         graph_i, graph_j: metric edges over the ``B n`` nodes (connected components).
+        radius: ``(B,)`` each world's compact radius R (``tasks.compact_radius`` of its live drones).
         weights: ``(9,)`` term weights in ``REWARD_TERMS`` order.
         scales: ``(5,)`` d_safe, speed scale, altitude tolerance, a_max, r_s.
         out: ``(9, B, n)`` float64, written for drones that acted (0 otherwise): ``−weight · penalty`` for the
@@ -254,15 +255,13 @@ def reward_terms_into(
                 total += nearest[w * n + a]
         live = max(count, 1)
         mean_nearest = total / live if count > 0 else r_s
-        spacing = 2.0 * safe
-        radius = spacing * math.sqrt(live * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * spacing
         for a in range(n):
             node = w * n + a
             gx, gy = positions[w, a, 0] - p_c[w, 0], positions[w, a, 1] - p_c[w, 1]
             sx, sy = velocities[w, a, 0] - v_c[w, 0], velocities[w, a, 1] - v_c[w, 1]
             ax, ay = acceleration[w, a, 0], acceleration[w, a, 1]
             penalty = (
-                math.sqrt(gx * gx + gy * gy) / (2.0 * radius),
+                math.sqrt(gx * gx + gy * gy) / (2.0 * radius[w]),
                 1.0 - nearest[node] / safe,
                 abs(nearest[node] - mean_nearest) / safe,
                 math.sqrt(sx * sx + sy * sy) / speed,
@@ -402,8 +401,8 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     line_of_sight_edges(one, rows, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
     flags = np.ones(1, dtype=np.bool_)
     reward_terms_into(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1)), flags[None],
-                      flags[None], flags[None], x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(9), np.ones(5),
-                      np.zeros((9, 1, 1)))
+                      flags[None], flags[None], x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(1), np.ones(9),
+                      np.ones(5), np.zeros((9, 1, 1)))
     fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, rows, np.zeros((0, 2)), 0.0,
                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     return time.perf_counter() - start

@@ -285,13 +285,15 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
         return np.ascontiguousarray(np.asarray(x, dtype=dtype).reshape(-1, n, *tail))
 
     p_c, v_c = (np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1, 2)) for x in ctx.target)
+    radius = np.asarray(compact_radius(alive.reshape(-1, n).sum(axis=1), 2.0 * params.safe_distance), dtype=float)
     out = np.empty((len(REWARD_TERMS), alive.size // n, n))
     scales = np.array([params.safe_distance, params.speed_scale, params.altitude_tolerance, ctx.max_acceleration,
                        r_s], dtype=float)
     reward_terms_into(per_world(ctx.positions, tail=(2,)), per_world(ctx.velocities, tail=(2,)),
                       per_world(ctx.acceleration, tail=(2,)), per_world(ctx.altitude_error), per_world(alive, bool),
                       per_world(ctx.acted, bool), per_world(ctx.terminated, bool), p_c, v_c, ctx.los.i,
-                      np.ascontiguousarray(ctx.los.distance), ctx.graph.i, ctx.graph.j, params.weights, scales, out)
+                      np.ascontiguousarray(ctx.los.distance), ctx.graph.i, ctx.graph.j, radius, params.weights, scales,
+                      out)
     return out.reshape(len(REWARD_TERMS), *shape)
 
 
