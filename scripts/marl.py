@@ -37,6 +37,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from herdsim.scripts.learning_curves import CHECKPOINT_EVERY_HELP, CURVE_SEEDS_HELP
+
 TASKS = ("aggregate", "track")
 """herdsim tasks BenchMARL trains on (the members of :class:`herdsim.scripts.marl_task.HerdTask`, lower case)."""
 
@@ -68,15 +70,18 @@ class Args:
         "help": "episode length of the evaluation, s (default: the task's)"})
     out: str | None = field(default=None, metadata={"help": "output folder (default: results/train_<algorithm>)"})
     checkpoint: str | None = field(default=None, metadata={"help": "final actor (default: OUT/policy.pt)"})
+    checkpoint_every: int = field(default=2_000_000, metadata={"help": CHECKPOINT_EVERY_HELP})
+    curve_seeds: int = field(default=3, metadata={"help": CURVE_SEEDS_HELP})
 
     def __post_init__(self) -> None:
         from herdsim.controllers.base import check_choice, check_range
 
         check_choice("Args", "task", self.task, TASKS)
-        for name in ("n_drones", "worlds", "total_steps", "threads"):
+        for name in ("n_drones", "worlds", "total_steps", "threads", "checkpoint_every"):
             if getattr(self, name) is not None:
                 check_range("Args", name, getattr(self, name), 1)
         check_range("Args", "eval_seeds", self.eval_seeds, 0)
+        check_range("Args", "curve_seeds", self.curve_seeds, 0)
         if self.hidden is not None and (not self.hidden or any(h < 1 for h in self.hidden)):
             raise ValueError(f"Args.hidden = {self.hidden} is invalid: give one or more widths >= 1")
 
@@ -164,18 +169,20 @@ def train(args: Args) -> Trained:
     import torchrl
 
     from herdsim.envs.io import ensure_writable_dir, write_json
+    from herdsim.scripts.learning_curves import curve_seeds, score_checkpoints
     from herdsim.scripts.marl_task import Deadline, Progress, build_experiment, export_actor
-    from herdsim.scripts.train import hardware, save_actor
+    from herdsim.scripts.train import evaluate, hardware, save_actor
 
     torch.set_num_threads(args.threads)
     out = ensure_writable_dir(output_folder(args))
     checkpoint = Path(args.checkpoint) if args.checkpoint else out / "policy.pt"
     deadline = None if args.max_minutes is None else time.monotonic() + 60.0 * args.max_minutes
-    progress = Progress(out / "progress.csv", deadline)
+    progress = Progress(out / "progress.csv", deadline, checkpoint_every=args.checkpoint_every)
     experiment = build_experiment(args, out, [progress])
     env_config = experiment.task.config["env"]
     progress.n = n = int(env_config["n_drones"])
     progress.reward_scale = float(experiment.task.config["reward_scale"])
+    progress.checkpoint_info = {"algorithm": args.algorithm, "task": args.task, "n_drones": n, "seed": args.seed}
     start = time.perf_counter()
     stopped_early = False
     try:
@@ -184,6 +191,7 @@ def train(args: Args) -> Trained:
         stopped_early = True
         print(f"stopped at the {args.max_minutes:g}-minute limit")
     progress.finish()
+    progress.save_checkpoint()  # the final actor ends the score curve
     wall = time.perf_counter() - start
     actor = export_actor(experiment)
     name = args.algorithm.upper()
@@ -202,30 +210,15 @@ def train(args: Args) -> Trained:
         "checkpoint": str(checkpoint), "learning_curve": curve,
     })
     save_actor(actor, checkpoint, **meta)
+    if args.curve_seeds and progress.rows:
+        curve = score_checkpoints(out, args.task, n, curve_seeds(args.curve_seeds), args.eval_seconds,
+                                  title=f"{name} (BenchMARL): {args.task}, n = {n}: score of the saved actors")
+        meta["score_curve"] = [{k: r[k] for k in ("agent_steps", "wall_s", "score", "score_ci")} for r in curve]
     if args.eval_seeds:
         meta["evaluation"] = evaluate(checkpoint, args.task, args.eval_sizes, args.eval_seeds, out / "eval",
                                       args.eval_seconds)
     write_json(checkpoint.with_suffix(".json"), _plain(meta))
     return Trained(meta, experiment, actor)
-
-
-def evaluate(checkpoint: Path, task: str, sizes: tuple[int, ...], seeds: int, out: Path,
-             episode_seconds: float | None = None) -> list[dict[str, Any]]:
-    """The exported actor against ``shepherding`` and ``idle`` through the harness (point masses, seeds from
-    1000, away from training's)."""
-    from herdsim.envs.io import write_text
-    from herdsim.scripts.bench.execution import run_grid
-    from herdsim.scripts.bench.grid import EpisodeOptions, Grid
-    from herdsim.scripts.bench.leaderboard import leaderboard, leaderboard_markdown
-
-    grid = Grid(policies=(f"learned:{checkpoint}", "shepherding", "idle"), tasks=(task,), sizes=tuple(sizes),
-                seeds=tuple(range(1000, 1000 + seeds)), options=EpisodeOptions(episode_seconds=episode_seconds))
-    report = run_grid(grid, out, workers=1, progress=False, force=True)
-    board = leaderboard(report.rows, grid)
-    write_text(out / "leaderboard.md", leaderboard_markdown(board))
-    keep = ("policy", "n", "seeds", "score", "score_ci", "success", "success_count", "fragmented", "collisions",
-            "m1", "m1_ci", "m2", "m2_ci", "return")
-    return [{k: e[k] for k in keep if k in e} for e in board]
 
 
 def _plain(value: Any) -> Any:

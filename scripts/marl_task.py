@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import json
 import math
 import time
@@ -32,7 +33,7 @@ from typing import Any
 import benchmarl
 import numpy as np
 import torch
-from benchmarl.algorithms import IppoConfig, MappoConfig, MasacConfig
+from benchmarl.algorithms import IppoConfig, Mappo, MappoConfig, MasacConfig
 from benchmarl.environments import Task, TaskClass
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.experiment.callback import Callback
@@ -40,7 +41,8 @@ from benchmarl.models import MlpConfig
 from benchmarl.models.common import parse_model_config
 from benchmarl.utils import _read_yaml_config
 from tensordict import TensorDictBase
-from torchrl.data import Composite
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.data import Composite, Unbounded
 from torchrl.envs import ClipTransform, EnvBase, ObservationNorm, RewardScaling, Transform
 
 from herdsim.envs.torch_env import GROUP, HerdTorchRLEnv
@@ -51,7 +53,52 @@ CONF_DIR = Path(__file__).with_name("conf") / "marl"
 BENCHMARL_CONF = Path(benchmarl.__file__).parent / "conf"
 """BenchMARL's own configuration defaults (``experiment/``, ``algorithm/``, ``model/layers/``)."""
 
-ALGORITHMS = {"mappo": MappoConfig, "ippo": IppoConfig, "masac": MasacConfig}
+
+
+def agent_specific_state(observation: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+    """Each drone's critic input ``(..., N, 41 + S)``: its observation ``(..., N, 41)`` beside the global state
+    ``(..., S)``."""
+    shared = state.unsqueeze(-2).expand(*observation.shape[:-1], state.shape[-1])
+    return torch.cat((observation, shared), dim=-1)
+
+
+class AgentSpecificMappo(Mappo):
+    """MAPPO with the agent-specific global state of Yu et al. 2022 ("The surprising effectiveness of PPO in
+    cooperative multi-agent games", §4.1): a critic MLP (shared over drones with ``share_param_critic``)
+    maps each drone's observation beside the global ``state`` to that drone's value.
+
+    BenchMARL's MAPPO maps the state alone to one team value for every drone. herdsim's rewards are per
+    drone (a drone on the swarm's rim earns less cohesion than one inside), so a team value leaves each
+    drone's own expected return in its advantage, as variance the policy gradient cannot use: trained so
+    (stop 16, 27 M agent-steps) the reward per drone-step stayed flat below idle's.
+    """
+
+    def get_critic(self, group: str) -> TensorDictModule:
+        n_agents = len(self.group_map[group])
+        width = self.observation_spec[group, "observation"].shape[-1] + self.state_spec["state"].shape[-1]
+        join = TensorDictModule(agent_specific_state, in_keys=[(group, "observation"), "state"],
+                                out_keys=[(group, "critic_input")])
+
+        def per_drone(key: str, size: int) -> Composite:
+            return Composite({group: Composite({key: Unbounded(shape=(n_agents, size))}, shape=(n_agents,))})
+
+        value = self.critic_model_config.get_model(
+            input_spec=per_drone("critic_input", width), output_spec=per_drone("state_value", 1),
+            n_agents=n_agents, centralised=False, input_has_agent_dim=True, agent_group=group,
+            share_params=self.share_param_critic, device=self.device, action_spec=self.action_spec)
+        return TensorDictSequential(join, value)
+
+
+@dataclasses.dataclass
+class AgentSpecificMappoConfig(MappoConfig):
+    """:class:`~benchmarl.algorithms.MappoConfig` building :class:`AgentSpecificMappo` (same fields)."""
+
+    @staticmethod
+    def associated_class():
+        return AgentSpecificMappo
+
+
+ALGORITHMS = {"mappo": AgentSpecificMappoConfig, "ippo": IppoConfig, "masac": MasacConfig}
 """BenchMARL algorithms herdsim trains (continuous actions; each has ``CONF_DIR/<name>.yaml``)."""
 
 
@@ -265,13 +312,21 @@ class Deadline(Exception):
 
 class Progress(Callback):
     """``progress.csv``: one row per iteration (agent-steps, wall time, reward per drone-step, finished
-    episodes and their mean return per drone, the group's mean losses), and the wall-time limit."""
+    episodes and their mean return per drone, the group's mean losses), and the wall-time limit.
+
+    With ``checkpoint_every``, the exported actor is also saved (with ``checkpoint_info``, ``agent_steps``
+    and ``wall_s``) after the first iteration past every multiple of it, to
+    :func:`~herdsim.scripts.learning_curves.checkpoint_path` beside ``path``.
+    """
 
     FIELDS = ("iteration", "agent_steps", "wall_s", "reward_per_step", "episodes", "episode_return", "losses")
 
-    def __init__(self, path: Path, deadline: float | None, n: int = 1, reward_scale: float = 1.0) -> None:
+    def __init__(self, path: Path, deadline: float | None, n: int = 1, reward_scale: float = 1.0,
+                 checkpoint_every: int | None = None, checkpoint_info: dict[str, Any] | None = None) -> None:
         super().__init__()
         self.path, self.n, self.deadline, self.reward_scale = path, n, deadline, reward_scale
+        self.checkpoint_every, self.checkpoint_info = checkpoint_every, dict(checkpoint_info or {})
+        self._next_checkpoint = checkpoint_every or 0
         self.rows: list[dict[str, Any]] = []
         self.start = time.perf_counter()
         self._agent_steps = 0
@@ -314,6 +369,23 @@ class Progress(Callback):
         with open(self.path, "a", newline="") as fh:
             csv.DictWriter(fh, fieldnames=self.FIELDS).writerow(row)
         self._pending, self._losses = None, {}
+        if self.checkpoint_every and row["agent_steps"] >= self._next_checkpoint:
+            self._next_checkpoint = (row["agent_steps"] // self.checkpoint_every + 1) * self.checkpoint_every
+            self.save_checkpoint()
+
+    def save_checkpoint(self) -> Path | None:
+        """Save the actor as it is after the last iteration (None before the first)."""
+        from herdsim.scripts.learning_curves import checkpoint_path
+        from herdsim.scripts.train import save_actor
+
+        if not self.rows:
+            return None
+        last = self.rows[-1]
+        path = checkpoint_path(self.path.parent, last["agent_steps"])
+        if not path.exists():
+            save_actor(export_actor(self.experiment), path, **self.checkpoint_info,
+                       agent_steps=int(last["agent_steps"]), wall_s=float(last["wall_s"]))
+        return path
 
     def finish(self) -> None:
         self._flush()

@@ -54,6 +54,14 @@ from typing import Any
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from herdsim.scripts.learning_curves import (
+    CHECKPOINT_EVERY_HELP,
+    CURVE_SEEDS_HELP,
+    checkpoint_path,
+    curve_seeds,
+    score_checkpoints,
+)
+
 log = logging.getLogger(__name__)
 
 
@@ -75,7 +83,7 @@ class Args:
     n_steps: int = field(default=256, metadata={"help": "steps per slot per update (rollout length)"})
     batch_size: int = field(default=2048, metadata={"help": "minibatch size, samples"})
     n_epochs: int = field(default=10, metadata={"help": "passes over each rollout"})
-    gamma: float = field(default=0.995, metadata={"help": "discount per control step"})
+    gamma: float = field(default=0.99, metadata={"help": "discount per control step"})
     gae_lambda: float = field(default=0.95, metadata={"help": "GAE λ"})
     clip_range: float = field(default=0.2, metadata={"help": "PPO clip ε"})
     ent_coef: float = field(default=0.0, metadata={"help": "entropy bonus weight"})
@@ -83,7 +91,8 @@ class Args:
         "help": "initial log standard deviation of the Gaussian actions (m/s²)"})
     max_minutes: float | None = field(default=None, metadata={"help": "stop training after this wall time"})
     threads: int = field(default=1, metadata={"help": "torch threads"})
-    checkpoint_every: int = field(default=2_000_000, metadata={"help": "agent-steps between checkpoints"})
+    checkpoint_every: int = field(default=2_000_000, metadata={"help": CHECKPOINT_EVERY_HELP})
+    curve_seeds: int = field(default=3, metadata={"help": CURVE_SEEDS_HELP})
     eval_seeds: int = field(default=20, metadata={"help": "harness evaluation seeds at the end (0: none)"})
     eval_sizes: tuple[int, ...] = field(default=(20,), metadata={"help": "swarm sizes of the evaluation"})
     out: str = field(default="results/train", metadata={"help": "output folder"})
@@ -100,6 +109,7 @@ class Args:
                              f"agents = {self.agents}")
         check_range("Args", "gamma", self.gamma, 0.0, 1.0, high_open=True)
         check_range("Args", "lr_floor", self.lr_floor, 0.0, 1.0)
+        check_range("Args", "curve_seeds", self.curve_seeds, 0)
         check_range("Args", "episode_seconds", self.episode_seconds, 0.0, low_open=True)
         from herdsim.envs.swarm_env import SwarmEnvConfig
 
@@ -360,6 +370,7 @@ def make_callback(args: Args, out: Path, deadline: float | None, meta: dict[str,
             self.episodes: list[dict[str, float]] = []
             self.next_checkpoint = args.checkpoint_every
             self.updates = 0
+            self.start = time.perf_counter()
             self._fh = open(out / "episodes.csv", "w", newline="")  # noqa: SIM115 (closed at training end)
             self._csv = csv.DictWriter(self._fh, fieldnames=episode_fields)
             self._csv.writeheader()
@@ -373,8 +384,8 @@ def make_callback(args: Args, out: Path, deadline: float | None, meta: dict[str,
             if self.num_timesteps >= self.next_checkpoint:
                 self.next_checkpoint += args.checkpoint_every
                 venv = self.model.get_env()
-                path = out / "checkpoints" / f"step_{self.num_timesteps}.pt"
-                save_actor(export_actor(self.model, venv), path, **meta, agent_steps=int(self.num_timesteps))
+                save_actor(export_actor(self.model, venv), checkpoint_path(out, self.num_timesteps), **meta,
+                           agent_steps=int(self.num_timesteps), wall_s=time.perf_counter() - self.start)
             return deadline is None or time.monotonic() < deadline
 
         def _on_rollout_end(self) -> None:
@@ -559,28 +570,35 @@ def train(args: Args) -> Trained:
     meta.update(agent_steps=int(model.num_timesteps), wall_s=wall, stages=stages,
                 parameters=actor.n_parameters(), checkpoint=str(checkpoint))
     save_actor(actor, checkpoint, **meta)
+    final = checkpoint_path(out, model.num_timesteps)
+    if not final.exists():  # the final actor ends the score curve
+        save_actor(actor, final, **meta, wall_s=wall)
+    if args.curve_seeds:
+        n = args.sizes[-1]
+        curve = score_checkpoints(out, "aggregate", n, curve_seeds(args.curve_seeds), args.episode_seconds,
+                                  title=f"PPO (SB3): aggregate, n = {n}: score of the saved actors")
+        meta["score_curve"] = [{k: r[k] for k in ("agent_steps", "wall_s", "score", "score_ci")} for r in curve]
     if args.eval_seeds:
-        meta["evaluation"] = evaluate(checkpoint, args.eval_sizes, args.eval_seeds, out / "eval")
+        meta["evaluation"] = evaluate(checkpoint, "aggregate", args.eval_sizes, args.eval_seeds, out / "eval")
     write_json(checkpoint.with_suffix(".json"), meta)
     venv.close()
     return Trained(meta, model, venv)
 
 
-def evaluate(checkpoint: Path, sizes: tuple[int, ...], seeds: int, out: Path) -> list[dict[str, Any]]:
-    """The learned actor against the shepherding scheme through the harness (aggregate, point masses).
-
-    Seeds start at 1000, away from the training envs' seeds.
-    """
+def evaluate(checkpoint: Path, task: str, sizes: tuple[int, ...], seeds: int, out: Path,
+             episode_seconds: float | None = None) -> list[dict[str, Any]]:
+    """A trained actor against ``shepherding`` and ``idle`` through the harness (point masses; seeds from
+    1000, away from the training worlds' seeds): the leaderboard's entries, with the normalised score."""
     from herdsim.envs.io import write_text
     from herdsim.scripts.bench.execution import run_grid
-    from herdsim.scripts.bench.grid import Grid
+    from herdsim.scripts.bench.grid import EpisodeOptions, Grid
     from herdsim.scripts.bench.leaderboard import leaderboard, leaderboard_markdown
 
-    grid = Grid(policies=(f"learned:{checkpoint}", "shepherding"), tasks=("aggregate",), sizes=sizes,
-                seeds=tuple(range(1000, 1000 + seeds)))
+    grid = Grid(policies=(f"learned:{checkpoint}", "shepherding", "idle"), tasks=(task,), sizes=tuple(sizes),
+                seeds=tuple(range(1000, 1000 + seeds)), options=EpisodeOptions(episode_seconds=episode_seconds))
     report = run_grid(grid, out, workers=1, progress=False, force=True)
     board = leaderboard(report.rows, grid)
     write_text(out / "leaderboard.md", leaderboard_markdown(board))
-    keep = ("policy", "n", "seeds", "success", "success_count", "fragmented", "collisions", "m1", "m1_ci",
-            "m2", "m2_ci", "return")
-    return [{k: e[k] for k in keep} for e in board]
+    keep = ("policy", "n", "seeds", "score", "score_ci", "success", "success_count", "fragmented", "collisions",
+            "m1", "m1_ci", "m2", "m2_ci", "return")
+    return [{k: e[k] for k in keep if k in e} for e in board]

@@ -21,6 +21,7 @@ from herdsim.envs.torch_env import GROUP  # noqa: E402
 from herdsim.scripts import marl, marl_task  # noqa: E402
 
 N, WORLDS, STEPS = 4, 4, 4000
+CHECKPOINT_EVERY = 1600  # agent-steps; an iteration is 4 worlds x 200 steps x 4 drones = 3200 (on-policy)
 ARGS = {"mappo": marl.MappoArgs, "ippo": marl.IppoArgs, "masac": marl.MasacArgs}
 
 
@@ -49,7 +50,8 @@ def test_normaliser_whitens_the_calibration_observations():
 def trained(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(request.param)
     args = ARGS[request.param](n_drones=N, worlds=WORLDS, episode_seconds=4.0, total_steps=STEPS, eval_seeds=1,
-                               eval_sizes=(N,), eval_seconds=2.0, out=str(out))
+                               eval_sizes=(N,), eval_seconds=2.0, checkpoint_every=CHECKPOINT_EVERY, curve_seeds=2,
+                               out=str(out))
     return request.param, marl.train(args)
 
 
@@ -88,6 +90,34 @@ def test_harness_evaluates_the_checkpoint(trained):
     assert {"shepherding", "idle"} <= set(board)
     assert learned["n"] == N and learned["seeds"] == 1
     assert math.isfinite(learned["m2"]) and learned["m2"] > 0
+
+
+def test_score_curve_covers_the_saved_actors_up_to_the_final_one(trained):
+    _, result = trained
+    curve = result.meta["score_curve"]
+    steps = [row["agent_steps"] for row in curve]
+    assert len(curve) >= 2 and steps == sorted(set(steps))
+    assert steps[-1] == result.meta["agent_steps"]  # the final actor ends the curve
+    assert all(np.isfinite(row["score"]) for row in curve)
+    out = Path(result.meta["checkpoint"]).parent
+    final = load_policy(str(out / "checkpoints" / f"step_{steps[-1]}.pt"))
+    obs = np.random.default_rng(0).normal(size=(8, 41)).astype(np.float32)
+    np.testing.assert_array_equal(final(obs), load_policy(result.meta["checkpoint"])(obs))
+
+
+def test_mappo_critic_values_each_drone_from_its_observation_and_the_state(trained):
+    name, result = trained
+    if name != "mappo":
+        pytest.skip("the agent-specific critic is MAPPO's")
+    critic = result.experiment.losses[GROUP].critic_network
+    env = marl_task.HerdTorchRLEnv(n_worlds=2, n_drones=N, episode_seconds=4.0)
+    env.set_seed(3)
+    td = env.rollout(5, break_when_any_done=False)
+    with torch.no_grad():
+        values = critic(td.select((GROUP, "observation"), "state"))[GROUP, "state_value"]
+    assert values.shape == (2, 5, N, 1)
+    spread = values.std(dim=-2)  # across the drones of one world and step
+    assert bool((spread > 1e-6).all())  # a team value (BenchMARL's MAPPO with a state) would be one number
 
 
 def test_cli_refuses_a_flag_of_another_algorithm():

@@ -108,7 +108,16 @@ def test_learned_policy_runs_through_the_harness(smoke):
     assert row["steps"] == 50 and math.isfinite(row["return"])
     evaluation = trained.meta["evaluation"]
     assert [(e["policy"], e["n"], e["seeds"]) for e in evaluation] == [
-        (f"learned:{args.out}/policy.pt", 6, 2), ("shepherding", 6, 2)]
+        (f"learned:{args.out}/policy.pt", 6, 2), ("shepherding", 6, 2), ("idle", 6, 2)]
+    assert [e["score"] for e in evaluation[1:]] == [1.0, 0.0]  # the references score 1 and 0 by definition
+
+
+def test_score_curve_scores_every_checkpoint_up_to_the_final_actor(smoke):
+    args, trained = smoke
+    curve = trained.meta["score_curve"]
+    assert [row["agent_steps"] for row in curve] == [2048, 4096]  # every --checkpoint-every, the last = final
+    assert all(np.isfinite(row["score"]) and row["wall_s"] > 0 for row in curve)
+    assert len(read_csv(f"{args.out}/score_curve.csv")) == len(curve)
 
 
 def test_checkpoints_never_unpickle_objects(tmp_path):
