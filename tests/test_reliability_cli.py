@@ -5,7 +5,6 @@ reported in one line with exit status 2, the files left as they were."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
 import pickle
@@ -278,8 +277,8 @@ def test_failed_validation_writes_nothing(tmp_path, capsys):
     assert not (out / "results.csv").exists()
 
 
-@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="checks the message for a missing Ray")
-def test_a_missing_ray_is_reported_before_any_file(tmp_path, capsys):
+def test_a_missing_ray_is_reported_before_any_file(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # ``import ray`` raises ImportError, as without Ray installed
     out = tmp_path / "b"
     code, err = cli(["bench", "--policies", "idle", "--sizes", "4", "--seeds", "0", "--ray", "--out", str(out)],
                     capsys)

@@ -21,7 +21,6 @@ from herdsim.envs.benchmark.score import (
     GAP_FLOOR,
     ScoreParams,
     cost_terms,
-    episode_cost,
     normalised_score,
     weighted_cost,
 )
@@ -133,6 +132,36 @@ def test_bench_rows_carry_the_score_and_references_run_once(tmp_path):
     assert f"{olfati['score']:.2f} ± " in table or f"{olfati['score']:.1f} ± " in table
 
 
+class RushAtTheCentre:
+    """Every drone at full acceleration towards its negotiated centre (observation slice 4:6): they collide."""
+
+    name = "rush"
+
+    def reset(self, view=None) -> None:
+        pass
+
+    def __call__(self, obs: np.ndarray, view=None) -> np.ndarray:
+        return np.clip(4.0 * obs[:, 4:6], -4.0, 4.0)
+
+
+def test_a_swarm_that_destroys_itself_costs_the_most_not_nothing():
+    """Below two drones the episode means are undefined (NaN); their terms cost their full weight, so the
+    episode is scored (far below idle) instead of dropping out of the leaderboard's means."""
+    params, destroyed = ScoreParams(), 0
+    for seed in SEEDS:
+        row = score_episode(Cell("rush", "aggregate", None, 6, seed, "pointmass"), SHORT,
+                            policy=RushAtTheCentre())
+        if row["alive"] >= 2:
+            continue
+        destroyed += 1
+        assert math.isnan(row["m2_mean"])
+        full = (params.compactness + params.uniformity + params.fragmentation + params.separation
+                + params.losses * (row["lost"] - row["failed"]) / row["n"])
+        assert row["cost"] == pytest.approx(full)
+        assert row["score"] < -1.0
+    assert destroyed >= 2, "rushing at the centre no longer destroys the swarm: the test covers nothing"
+
+
 def test_result_files_from_before_the_score_still_load(tmp_path):
     options = EpisodeOptions(episode_seconds=1.0)
     grid = Grid(policies=("shepherding",), sizes=(4,), seeds=(0,), options=options)
@@ -150,7 +179,6 @@ def test_result_files_from_before_the_score_still_load(tmp_path):
     assert not report.ran and len(report.rows) == 1
     row = report.rows[0]
     assert all(math.isnan(row[name]) for name in new)  # no episode means recorded: no cost, no score
-    assert math.isnan(episode_cost(row))
     with open(path) as fh:
         assert list(next(csv.reader(fh))) == list(ROW_FIELDS)  # upgraded in place
 

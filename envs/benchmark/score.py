@@ -154,8 +154,9 @@ def weighted_cost(terms: Mapping[str, np.ndarray], params: ScoreParams | None = 
 
 def episode_cost(row: Mapping[str, Any], params: ScoreParams | None = None) -> float:
     """The cost C of one episode from its bench row (fields ``task`` and :data:`ROW_INPUTS`); NaN for tasks
-    without a score and for rows without ``m2_mean`` (made before the score existed)."""
-    if row["task"] not in SCORED_TASKS or not math.isfinite(float(row.get("m2_mean", math.nan))):
+    without a score. An episode whose swarm fell below two drones has NaN episode means (``m2_mean``, ...):
+    those terms cost their full weight, as a swarm that is gone is the worst outcome, not a missing one."""
+    if row["task"] not in SCORED_TASKS:
         return math.nan
     terms = cost_terms(row["task"], **{name: row[name] for name in ROW_INPUTS}, params=params)
     return float(weighted_cost(terms, params))
