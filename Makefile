@@ -12,7 +12,7 @@ OUT ?= results
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -c constraints.txt -e ".[dev,rl]"
+	$(BIN)/pip install -q -c constraints.txt -e ".[dev,rl,ray]"
 	touch $(STAMP)
 
 # Mesa's EGL and OSMesa for offscreen rendering without a GPU (skipped when already present or not root).

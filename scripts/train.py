@@ -572,7 +572,7 @@ def train(args: Args) -> Trained:
     save_actor(actor, checkpoint, **meta)
     final = checkpoint_path(out, model.num_timesteps)
     if not final.exists():  # the final actor ends the score curve
-        save_actor(actor, final, **meta, wall_s=wall)
+        save_actor(actor, final, **meta)
     if args.curve_seeds:
         n = args.sizes[-1]
         curve = score_checkpoints(out, "aggregate", n, curve_seeds(args.curve_seeds), args.episode_seconds,

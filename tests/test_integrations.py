@@ -1,4 +1,4 @@
-"""The README's two RL-library examples (SB3 + SuperSuit, TorchRL), each run long enough that drones are lost.
+"""The README's RL-library examples (SB3 + SuperSuit, TorchRL, RLlib), each run long enough that drones are lost.
 
 What differs from the README, and why, is in each test's docstring."""
 
@@ -85,3 +85,48 @@ def test_torchrl_pettingzoo_wrapper_checks_specs_and_rolls_out():
     assert not rollout["next", "swarm", "mask"][first + 1:, gone].any()  # a lost drone stays masked out
     assert rollout["next", "swarm", "reward"].isfinite().all()
     env.close()
+
+
+def test_rllib_ppo_with_one_policy_for_every_drone():
+    """The README's RLlib example exactly as written (10 drones, 10 s episodes, one PPO iteration of 2000
+    env-steps shared by every drone, no remote env runners): drones collide and leave inside the
+    iteration's four episodes, RLlib takes each one's end as that agent's own end (fewer agent-steps than
+    env-steps) and the swarm flies on; the learner's losses are finite and the shared module acts for any
+    drone."""
+    pytest.importorskip("ray.rllib")
+    torch = pytest.importorskip("torch")
+
+    # --- as in the README ---
+    import ray
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+    from ray.tune.registry import register_env
+
+    import herdsim.envs
+
+    register_env("herdsim", lambda config: ParallelPettingZooEnv(herdsim.envs.parallel_env(**config)))
+    config = (PPOConfig()
+              .environment("herdsim", env_config={"n_drones": 10, "episode_seconds": 10.0, "seed": 0})
+              .multi_agent(policies={"drones"}, policy_mapping_fn=lambda agent_id, episode, **kw: "drones")
+              .env_runners(num_env_runners=0, sample_timeout_s=None)  # the default timeout returns no samples
+              .training(train_batch_size_per_learner=2000, minibatch_size=500, num_epochs=2))
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        algo = config.build_algo()
+        result = algo.train()      # agent-steps per drone: result["env_runners"]["num_agent_steps_sampled"]
+        # --- checks ---
+        runners = result["env_runners"]
+        env_steps = int(runners["num_env_steps_sampled"])
+        per_drone = {agent: int(steps) for agent, steps in runners["num_agent_steps_sampled"].items()}
+        assert env_steps >= 2000 and runners["num_episodes"] >= 3
+        assert sorted(per_drone) == sorted(f"drone_{i}" for i in range(10))
+        assert min(per_drone.values()) < env_steps, "no drone left: the test no longer covers agent loss"
+        losses = result["learners"]["drones"]
+        assert all(np.isfinite(float(losses[k])) for k in ("policy_loss", "vf_loss", "total_loss"))
+        module = algo.get_module("drones")
+        obs = torch.zeros(3, 41)
+        out = module.forward_inference({"obs": obs})
+        assert out["action_dist_inputs"].shape == (3, 4)  # mean and log-std of the 2-D acceleration
+        algo.stop()
+    finally:
+        ray.shutdown()
