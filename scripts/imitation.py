@@ -28,8 +28,8 @@ After each fit the learner alone flies ``eval_seeds`` held-out episodes (seeds 1
 ``idle`` fly the same ones once, as references). Files in ``--out``: ``progress.csv`` (one row per
 iteration: agent-steps, wall time, the training loss, the on-policy loss, i.e. the squared error against
 the expert on the learner's own evaluation states, and the evaluation's swarm metrics), ``references.json``
-(expert and idle on the evaluation seeds), ``learning_curve.png``, ``checkpoints/iter_<k>.pt`` and the final
-actor at ``--checkpoint`` with its ``.json`` metadata.
+(expert and idle on the evaluation seeds), ``learning_curve.png``, ``checkpoints/step_<agent-steps>.pt`` (one
+per round) and the final actor at ``--checkpoint`` with its ``.json`` metadata.
 """
 
 from __future__ import annotations
@@ -263,6 +263,7 @@ def train(args: Args) -> Trained:
     from herdsim.controllers.policies import shepherding_policy
     from herdsim.envs.core import SwarmCore
     from herdsim.envs.io import ensure_writable_dir, write_json
+    from herdsim.scripts.learning_curves import checkpoint_path
     from herdsim.scripts.train import hardware, save_actor
 
     torch.set_num_threads(args.threads)
@@ -319,7 +320,8 @@ def train(args: Args) -> Trained:
         row["wall_s"] = time.perf_counter() - start
         progress.append(row)
         write_progress(out, progress)
-        save_actor(actor, out / "checkpoints" / f"iter_{i}.pt", **meta, agent_steps=agent_steps, iteration=i)
+        save_actor(actor, checkpoint_path(out, agent_steps), **meta, agent_steps=agent_steps, iteration=i,
+                   wall_s=row["wall_s"])
         log.info("round %d: %d agent-steps, %.0f s, loss %.2e, %s", i, agent_steps, row["wall_s"], train_loss,
                  {k: round(row[k], 3) for k in ("onpolicy_loss", "m2", "lost") if k in row})
         if deadline is not None and time.monotonic() >= deadline:
@@ -388,10 +390,10 @@ def draw_learning_curve(out: Path, progress: list[dict[str, float]], references:
 
 def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: int = 1,
                 plot: bool = True) -> list[dict[str, float]]:
-    """Every round's checkpoint of the run in ``out`` through the harness (``herdsim bench``'s grid runner,
-    point-mass ``aggregate`` at the run's size and episode length, on ``seeds``): the mean normalised score
-    of each round is added to ``progress.csv`` (column ``score``, with ``score_seeds``) and to the learning
-    curve (redrawn unless ``plot`` is False). The harness's rows are kept in ``out/score_curve/``.
+    """Every round's checkpoint of the run in ``out`` through the harness
+    (:func:`~herdsim.scripts.learning_curves.score_checkpoints`: point-mass ``aggregate`` at the run's size
+    and episode length, on ``seeds``): the mean normalised score of each round is added to ``progress.csv``
+    (column ``score``, with ``score_seeds``) and to the learning curve (redrawn unless ``plot`` is False).
 
     Returns:
         The progress rows with ``score``.
@@ -399,25 +401,21 @@ def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: in
     import json
 
     from herdsim.controllers.learned import load_actor
-    from herdsim.scripts.bench.execution import run_grid
-    from herdsim.scripts.bench.grid import EpisodeOptions, Grid
+    from herdsim.scripts.learning_curves import saved_checkpoints, score_checkpoints
 
     out = Path(out)
     with open(out / "progress.csv", newline="") as fh:
         progress = [{k: int(float(v)) if k in COUNTS else float(v) for k, v in row.items() if v != ""}
                     for row in csv.DictReader(fh)]
-    settings = json.loads((out / "references.json").read_text())
-    names = {int(p["iteration"]): "learned:" + str(out / "checkpoints" / f"iter_{int(p['iteration'])}.pt")
-             for p in progress}
-    run = load_actor(names[0][len("learned:"):])[1]["args"]  # the run's settings, stored in every checkpoint
-    grid = Grid(policies=tuple(names.values()), tasks=("aggregate",), sizes=(int(run["n_drones"]),),
-                seeds=tuple(seeds), options=EpisodeOptions(episode_seconds=float(run["episode_seconds"])))
-    rows = run_grid(grid, out / "score_curve", workers=workers, progress=False).rows
+    run = load_actor(saved_checkpoints(out)[0][2])[1]["args"]  # the run's settings, stored in every checkpoint
+    curve = score_checkpoints(out, "aggregate", int(run["n_drones"]), seeds, float(run["episode_seconds"]),
+                              workers, plot=False)
+    score = {int(r["agent_steps"]): r["score"] for r in curve}
     for p in progress:
-        p["score"] = float(np.mean([r["score"] for r in rows if r["policy"] == names[int(p["iteration"])]]))
-        p["score_seeds"] = len(seeds)
+        p["score"], p["score_seeds"] = score[int(p["agent_steps"])], len(seeds)
     write_progress(out, progress, (*PROGRESS_FIELDS, "score", "score_seeds"))
     if plot:
+        settings = json.loads((out / "references.json").read_text())
         draw_learning_curve(out, progress, {k: settings[k] for k in ("shepherding", "idle")})
     return progress
 
@@ -425,26 +423,7 @@ def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: in
 def draw_seed_curves(runs: dict[str, str | Path], path: str | Path) -> str:
     """One figure of the normalised score per round (:func:`score_curve` must have run in each folder)
     against agent-steps and against wall time, one line per training run (``runs``: label → folder)."""
-    import matplotlib
+    from herdsim.scripts.learning_curves import draw_score_curves
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from herdsim.scripts.figures import save
-
-    fig, axes = plt.subplots(1, 2, figsize=(7.0, 2.8), layout="constrained")
-    for label, folder in runs.items():
-        with open(Path(folder) / "progress.csv", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        for ax, key in zip(axes, ("agent_steps", "wall_s"), strict=True):
-            ax.plot([float(r[key]) for r in rows], [float(r["score"]) for r in rows], "o-", ms=3, label=label)
-    for ax, xlabel in zip(axes, ("agent-steps", "wall time [s]"), strict=True):
-        for level, style in ((1.0, "--"), (0.0, ":")):
-            ax.axhline(level, ls=style, color="0.3", lw=1)
-        ax.set_xlabel(xlabel, fontsize=7)
-        ax.set_ylabel("normalised score (harness)", fontsize=7)
-        ax.tick_params(labelsize=6)
-    axes[0].legend(fontsize=6)
-    fig.suptitle("bc (DAgger) on aggregate, point masses, n = 20: score per round (1 = shepherding, 0 = idle)",
-                 fontsize=8)
-    return save(fig, Path(path))
+    return draw_score_curves(runs, path, "bc (DAgger) on aggregate, point masses, n = 20: score per round "
+                                         "(1 = shepherding, 0 = idle)")
