@@ -263,13 +263,14 @@ def train(args: Args) -> Trained:
     from herdsim.controllers.policies import shepherding_policy
     from herdsim.envs.core import SwarmCore
     from herdsim.envs.io import ensure_writable_dir, write_json
-    from herdsim.scripts.learning_curves import checkpoint_path
+    from herdsim.scripts.learning_curves import checkpoint_path, clear_curve
     from herdsim.scripts.train import hardware, save_actor
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     out = ensure_writable_dir(args.out)
+    clear_curve(out)  # an earlier run's rounds must not enter this run's score curve
     checkpoint = Path(args.checkpoint) if args.checkpoint else out / "policy.pt"
     config = args.config()
     expert = shepherding_policy(config.spec)

@@ -48,6 +48,23 @@ def checkpoint_path(out: str | Path, agent_steps: int) -> Path:
     return Path(out) / "checkpoints" / f"step_{int(agent_steps)}.pt"
 
 
+def clear_curve(out: str | Path) -> int:
+    """Remove what an earlier run left in ``out`` for its score curve (``checkpoints/step_*.pt``,
+    ``score_curve.csv``, ``score_curve.png``, ``score_curve/``): a trainer calls it before it starts, so a
+    new run's curve never mixes in an old run's actors or reuses their stored episodes. Returns the
+    checkpoints removed."""
+    import shutil
+
+    out = Path(out)
+    old = [path for path in (out / "checkpoints").glob("step_*.pt") if STEP_FILE.search(path.name)]
+    for path in old:
+        path.unlink()
+    for name in ("score_curve.csv", "score_curve.png"):
+        (out / name).unlink(missing_ok=True)
+    shutil.rmtree(out / "score_curve", ignore_errors=True)
+    return len(old)
+
+
 def saved_checkpoints(out: str | Path) -> list[tuple[int, float, Path]]:
     """``(agent_steps, wall_s, path)`` of every ``OUT/checkpoints/step_*.pt``, in order of agent-steps."""
     from herdsim.controllers.learned import load_actor

@@ -169,12 +169,13 @@ def train(args: Args) -> Trained:
     import torchrl
 
     from herdsim.envs.io import ensure_writable_dir, write_json
-    from herdsim.scripts.learning_curves import curve_seeds, score_checkpoints
+    from herdsim.scripts.learning_curves import clear_curve, curve_seeds, score_checkpoints
     from herdsim.scripts.marl_task import Deadline, Progress, build_experiment, export_actor
     from herdsim.scripts.train import evaluate, hardware, save_actor
 
     torch.set_num_threads(args.threads)
     out = ensure_writable_dir(output_folder(args))
+    clear_curve(out)  # an earlier run's actors must not enter this run's score curve
     checkpoint = Path(args.checkpoint) if args.checkpoint else out / "policy.pt"
     deadline = None if args.max_minutes is None else time.monotonic() + 60.0 * args.max_minutes
     progress = Progress(out / "progress.csv", deadline, checkpoint_every=args.checkpoint_every)

@@ -54,7 +54,6 @@ BENCHMARL_CONF = Path(benchmarl.__file__).parent / "conf"
 """BenchMARL's own configuration defaults (``experiment/``, ``algorithm/``, ``model/layers/``)."""
 
 
-
 def agent_specific_state(observation: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
     """Each drone's critic input ``(..., N, 41 + S)``: its observation ``(..., N, 41)`` beside the global state
     ``(..., S)``."""
@@ -69,8 +68,8 @@ class AgentSpecificMappo(Mappo):
 
     BenchMARL's MAPPO maps the state alone to one team value for every drone. herdsim's rewards are per
     drone (a drone on the swarm's rim earns less cohesion than one inside), so a team value leaves each
-    drone's own expected return in its advantage, as variance the policy gradient cannot use: trained so
-    (stop 16, 27 M agent-steps) the reward per drone-step stayed flat below idle's.
+    drone's own expected return in its advantage, as variance the policy gradient cannot use: trained that
+    way (27 M agent-steps in 14 min) the reward per drone-step stayed flat, below idle's.
     """
 
     def get_critic(self, group: str) -> TensorDictModule:

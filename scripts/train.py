@@ -58,6 +58,7 @@ from herdsim.scripts.learning_curves import (
     CHECKPOINT_EVERY_HELP,
     CURVE_SEEDS_HELP,
     checkpoint_path,
+    clear_curve,
     curve_seeds,
     score_checkpoints,
 )
@@ -519,6 +520,7 @@ def train(args: Args) -> Trained:
     torch.set_num_threads(args.threads)
     set_random_seed(args.seed)
     out = ensure_writable_dir(args.out)
+    clear_curve(out)  # an earlier run's actors must not enter this run's score curve
     checkpoint = Path(args.checkpoint) if args.checkpoint else out / "policy.pt"
     copies = [args.agents // n for n in args.sizes]
     env_seeds = np.random.SeedSequence(args.seed).generate_state(sum(copies)).tolist()

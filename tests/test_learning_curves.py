@@ -24,14 +24,20 @@ from herdsim.scripts.train import save_actor  # noqa: E402
 SHIPPED_BC = Path(__file__).resolve().parents[1] / "assets" / "policies" / "bc_aggregate.pt"
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
+def standing_still() -> MLPActor:
+    """An actor whose action is always zero (``idle``'s)."""
     still = MLPActor(41, 2, (8,))
     with torch.no_grad():
         for layer in still.linear_layers:
             layer.weight.zero_()
             layer.bias.zero_()
+    return still
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    still = standing_still()
     bc, _ = load_actor(SHIPPED_BC)
     save_actor(still, learning_curves.checkpoint_path(out, 1000), n_drones=20, agent_steps=1000, wall_s=1.5)
     save_actor(bc, learning_curves.checkpoint_path(out, 5000), n_drones=20, agent_steps=5000, wall_s=9.0)
@@ -75,3 +81,21 @@ def test_several_runs_share_one_figure(run, tmp_path):
 def test_a_folder_without_checkpoints_is_refused_with_the_fix(tmp_path):
     with pytest.raises(UserInputError, match=r"no checkpoints in .*--checkpoint-every"):
         learning_curves.score_checkpoints(tmp_path)
+
+
+def test_a_new_run_in_the_same_folder_scores_only_its_own_actors(run, tmp_path):
+    """Trainers clear the curve's files before they start: an old run's checkpoints, and the harness rows
+    stored under their paths, would otherwise enter (or stand in for) the new run's scores."""
+    _, rows = run
+    path = learning_curves.checkpoint_path(tmp_path, 1000)
+    save_actor(standing_still(), path, n_drones=20, agent_steps=1000, wall_s=1.0)
+    save_actor(standing_still(), learning_curves.checkpoint_path(tmp_path, 2000), n_drones=20, agent_steps=2000,
+               wall_s=2.0)
+    old = learning_curves.score_checkpoints(tmp_path, seeds=(1000, 1001), episode_seconds=10.0, plot=False)
+    assert [r["score"] for r in old] == pytest.approx([0.0, 0.0], abs=1e-9)
+    assert learning_curves.clear_curve(tmp_path) == 2
+    assert not (tmp_path / "score_curve").exists() and not (tmp_path / "score_curve.csv").exists()
+    bc, _ = load_actor(SHIPPED_BC)  # the new run's only actor, at the path the old idle-like one had
+    save_actor(bc, path, n_drones=20, agent_steps=1000, wall_s=2.0)
+    (new,) = learning_curves.score_checkpoints(tmp_path, seeds=(1000, 1001), episode_seconds=10.0, plot=False)
+    assert new["score"] == pytest.approx(rows[1]["score"])  # the cloned scheme's own score, not the old 0
