@@ -47,6 +47,8 @@ from typing import Any
 
 import numpy as np
 
+from herdsim.scripts.learning_curves import CURVE_SEEDS_HELP, curve_seeds
+
 log = logging.getLogger(__name__)
 
 EVAL_SEED = 1000
@@ -71,6 +73,7 @@ class Args:
     batch_size: int = field(default=4096, metadata={"help": "minibatch size, samples"})
     updates: int = field(default=600, metadata={"help": "Adam steps per round"})
     eval_seeds: int = field(default=8, metadata={"help": "held-out episodes flown by the learner per round"})
+    curve_seeds: int = field(default=3, metadata={"help": CURVE_SEEDS_HELP})
     max_minutes: float | None = field(default=None, metadata={"help": "stop after the round that passes this"})
     threads: int = field(default=1, metadata={"help": "torch threads"})
     out: str = field(default="results/train_bc", metadata={"help": "output folder"})
@@ -83,6 +86,7 @@ class Args:
         for name in ("worlds", "iterations", "stride", "batch_size", "updates", "threads"):
             check_range("Args", name, getattr(self, name), 1)
         check_range("Args", "eval_seeds", self.eval_seeds, 0)
+        check_range("Args", "curve_seeds", self.curve_seeds, 0)
         check_range("Args", "beta_decay", self.beta_decay, 0.0, 1.0)
         check_range("Args", "learning_rate", self.learning_rate, 0.0, low_open=True)
         check_choice("Args", "activation", self.activation, tuple(ACTIVATIONS))
@@ -335,6 +339,9 @@ def train(args: Args) -> Trained:
         meta["references"] = references
         draw_learning_curve(out, progress, references)
     save_actor(actor, checkpoint, **meta)
+    if args.curve_seeds:
+        progress = score_curve(out, curve_seeds(args.curve_seeds), plot=evaluation is not None)
+        meta["score_curve"] = [{k: p[k] for k in ("agent_steps", "wall_s", "score")} for p in progress]
     write_json(checkpoint.with_suffix(".json"), meta)
     return Trained(meta, actor, progress)
 
@@ -389,7 +396,7 @@ def draw_learning_curve(out: Path, progress: list[dict[str, float]], references:
     return save(fig, path or out / "learning_curve.png")
 
 
-def score_curve(out: str | Path, seeds: tuple[int, ...] = (0, 1, 2), workers: int = 1,
+def score_curve(out: str | Path, seeds: tuple[int, ...] = curve_seeds(3), workers: int = 1,
                 plot: bool = True) -> list[dict[str, float]]:
     """Every round's checkpoint of the run in ``out`` through the harness
     (:func:`~herdsim.scripts.learning_curves.score_checkpoints`: point-mass ``aggregate`` at the run's size

@@ -69,7 +69,10 @@ def test_smoke_checkpoint_runs_in_the_harness(smoke):
 
 
 def test_score_curve_scores_every_round_through_the_harness(smoke):
-    args, _ = smoke
+    args, trained = smoke
+    at_the_end = trained.meta["score_curve"]  # train() scored each round on three held-out seeds
+    assert [r["agent_steps"] for r in at_the_end] == [int(p["agent_steps"]) for p in trained.progress]
+    assert all(math.isfinite(r["score"]) for r in at_the_end)
     rows = score_curve(args.out, seeds=(0,), plot=False)
     assert [r["iteration"] for r in rows] == [0, 1] and all(math.isfinite(r["score"]) for r in rows)
     with open(f"{args.out}/progress.csv", newline="") as fh:
