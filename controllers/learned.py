@@ -75,6 +75,14 @@ class MLPActor(nn.Module):
         self.register_buffer("obs_mean", torch.zeros(self.obs_dim))
         self.register_buffer("obs_var", torch.ones(self.obs_dim))
 
+    @classmethod
+    def for_weights(cls, *args: Any, **kwargs: Any) -> MLPActor:
+        """An actor (``MLPActor``'s arguments) whose weights are about to be copied in, made without drawing
+        from torch's global generator: a trainer that exports its actor mid-run keeps its random stream, so
+        saving checkpoints does not change what it trains."""
+        with torch.random.fork_rng(devices=[]):
+            return cls(*args, **kwargs)
+
     @property
     def linear_layers(self) -> list[nn.Linear]:
         """The affine layers in order (hidden layers, then the output layer)."""
@@ -129,8 +137,8 @@ def load_actor(path: str | os.PathLike) -> tuple[MLPActor, dict[str, Any]]:
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(f"{str(path)!r} is not a herdsim actor checkpoint (format {found!r}, "
                          f"expected {FORMAT!r})")
-    actor = MLPActor(payload["obs_dim"], payload["act_dim"], payload["hidden"], payload["activation"],
-                     payload["obs_clip"], payload["obs_eps"])
+    actor = MLPActor.for_weights(payload["obs_dim"], payload["act_dim"], payload["hidden"], payload["activation"],
+                                 payload["obs_clip"], payload["obs_eps"])
     try:
         actor.load_state_dict(payload["state_dict"], strict=True)
     except RuntimeError as err:

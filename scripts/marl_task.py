@@ -272,8 +272,8 @@ def export_actor(experiment: Experiment, group: str = GROUP):
     stats = experiment.task.statistics()
     mean, std = stats["observation"]
     clip = float(experiment.task.config["obs_clip"])
-    actor = MLPActor(layers[0].in_features, act_dim, [m.out_features for m in layers[:-1]], "tanh",
-                     obs_clip=clip, obs_eps=0.0)
+    actor = MLPActor.for_weights(layers[0].in_features, act_dim, [m.out_features for m in layers[:-1]], "tanh",
+                                 obs_clip=clip, obs_eps=0.0)
     with torch.no_grad():
         targets = actor.linear_layers
         for target, source in zip(targets[:-1], layers[:-1], strict=True):

@@ -314,8 +314,9 @@ def export_actor(model, vec_normalize, constant_var: float = 1e-6):
     policy = model.policy
     layers = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
     layers.append(policy.action_net)
-    actor = MLPActor(layers[0].in_features, layers[-1].out_features, [m.out_features for m in layers[:-1]],
-                     "tanh", obs_clip=float(vec_normalize.clip_obs), obs_eps=float(vec_normalize.epsilon))
+    actor = MLPActor.for_weights(layers[0].in_features, layers[-1].out_features,
+                                 [m.out_features for m in layers[:-1]], "tanh",
+                                 obs_clip=float(vec_normalize.clip_obs), obs_eps=float(vec_normalize.epsilon))
     with torch.no_grad():
         for target, source in zip(actor.linear_layers, layers, strict=True):
             target.weight.copy_(source.weight)

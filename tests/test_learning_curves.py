@@ -99,3 +99,15 @@ def test_a_new_run_in_the_same_folder_scores_only_its_own_actors(run, tmp_path):
     save_actor(bc, path, n_drones=20, agent_steps=1000, wall_s=2.0)
     (new,) = learning_curves.score_checkpoints(tmp_path, seeds=(1000, 1001), episode_seconds=10.0, plot=False)
     assert new["score"] == pytest.approx(rows[1]["score"])  # the cloned scheme's own score, not the old 0
+
+
+def test_saving_a_checkpoint_mid_run_leaves_the_trainers_random_stream_alone(tmp_path):
+    """Exporting and loading an actor (as the trainers do every --checkpoint-every) draws nothing from torch's
+    global generator, so a run saves its curve's checkpoints without changing what it trains."""
+    torch.manual_seed(0)
+    expected = torch.rand(4)
+    torch.manual_seed(0)
+    actor = MLPActor.for_weights(41, 2, (64, 64))
+    path = save_actor(actor, tmp_path / "a.pt", agent_steps=1)
+    load_actor(path)
+    assert torch.equal(torch.rand(4), expected)
