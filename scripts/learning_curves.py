@@ -1,8 +1,8 @@
 """The normalised score against training: the checkpoints a trainer saved, run through the harness.
 
-Every trainer of ``herdsim train`` saves its actor every ``--checkpoint-every`` agent-steps as
-``OUT/checkpoints/step_<agent-steps>.pt`` (weights-only, with ``agent_steps`` and ``wall_s`` in the
-metadata) and at the end scores them here:
+Every trainer of ``herdsim train`` saves its actor every ``--checkpoint-every`` agent-steps (``bc``: every
+round) as ``OUT/checkpoints/step_<agent-steps>.pt`` (weights-only, with ``agent_steps`` and ``wall_s`` in
+the metadata) and at the end scores them here:
 
     rows = score_checkpoints("results/train_ippo")   # -> OUT/score_curve.csv and OUT/score_curve.png
     draw_score_curves({"seed 0": "results/train_ippo_s0", "seed 1": "results/train_ippo_s1"},
@@ -35,6 +35,7 @@ def curve_seeds(count: int) -> tuple[int, ...]:
     """The evaluation seeds of each checkpoint: ``count`` from 1000 on (held out from training, whose worlds
     are seeded from 0; the same as the final evaluation's first seeds)."""
     return tuple(range(1000, 1000 + int(count)))
+
 
 CURVE_FIELDS = ("agent_steps", "wall_s", "score", "score_ci", "seeds", "m2", "lost", "checkpoint")
 """Columns of ``score_curve.csv``: the checkpoint's agent-steps and wall time of training (s), its mean
