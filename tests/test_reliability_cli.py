@@ -196,10 +196,16 @@ BENCH = ["--policies", "shepherding", "idle", "--sizes", "6", "--seeds", "0-3", 
          "--no-plots", "--no-progress"]
 
 
+def _default_sigint() -> None:
+    """In the child before exec: SIGINT back to its default, so Python installs its Ctrl-C handler even when
+    the test session itself runs as a shell's background job (which starts with SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_bench(out: Path, hold_after: int) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "herdsim.scripts.cli", "bench", *BENCH, "--out", str(out)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, HOLD_AFTER_ENV: str(hold_after)})
+                            env={**os.environ, HOLD_AFTER_ENV: str(hold_after)}, preexec_fn=_default_sigint)
 
 
 def bench_grid() -> Grid:
