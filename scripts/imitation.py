@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from herdsim.scripts.learning_curves import CURVE_SEEDS_HELP, curve_seeds
+from herdsim.scripts.learning_curves import CURVE_SEEDS_HELP, curve_seeds, curve_summary
 
 log = logging.getLogger(__name__)
 
@@ -341,7 +341,7 @@ def train(args: Args) -> Trained:
     save_actor(actor, checkpoint, **meta)
     if args.curve_seeds:
         progress = score_curve(out, curve_seeds(args.curve_seeds), plot=evaluation is not None)
-        meta["score_curve"] = [{k: p[k] for k in ("agent_steps", "wall_s", "score")} for p in progress]
+        meta["score_curve"] = curve_summary(progress)
     write_json(checkpoint.with_suffix(".json"), meta)
     return Trained(meta, actor, progress)
 

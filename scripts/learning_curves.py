@@ -129,6 +129,11 @@ def score_checkpoints(out: str | Path, task: str = "aggregate", n: int | None = 
     return curve
 
 
+def curve_summary(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The score curve as a checkpoint's JSON keeps it: agent-steps, wall time, score and its interval."""
+    return [{k: row[k] for k in ("agent_steps", "wall_s", "score", "score_ci") if k in row} for row in rows]
+
+
 def training_size(info: Mapping[str, Any]) -> int:
     """The swarm size a checkpoint trained at (its ``n_drones``, else the last size of its ``args``)."""
     if "n_drones" in info:

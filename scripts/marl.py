@@ -169,7 +169,7 @@ def train(args: Args) -> Trained:
     import torchrl
 
     from herdsim.envs.io import ensure_writable_dir, write_json
-    from herdsim.scripts.learning_curves import clear_curve, curve_seeds, score_checkpoints
+    from herdsim.scripts.learning_curves import clear_curve, curve_seeds, curve_summary, score_checkpoints
     from herdsim.scripts.marl_task import Deadline, Progress, build_experiment, export_actor
     from herdsim.scripts.train import evaluate, hardware, save_actor
 
@@ -214,7 +214,7 @@ def train(args: Args) -> Trained:
     if args.curve_seeds and progress.rows:
         curve = score_checkpoints(out, args.task, n, curve_seeds(args.curve_seeds), args.eval_seconds,
                                   title=f"{name} (BenchMARL): {args.task}, n = {n}: score of the saved actors")
-        meta["score_curve"] = [{k: r[k] for k in ("agent_steps", "wall_s", "score", "score_ci")} for r in curve]
+        meta["score_curve"] = curve_summary(curve)
     if args.eval_seeds:
         meta["evaluation"] = evaluate(checkpoint, args.task, args.eval_sizes, args.eval_seeds, out / "eval",
                                       args.eval_seconds)

@@ -69,7 +69,7 @@ class AgentSpecificMappo(Mappo):
     BenchMARL's MAPPO maps the state alone to one team value for every drone. herdsim's rewards are per
     drone (a drone on the swarm's rim earns less cohesion than one inside), so a team value leaves each
     drone's own expected return in its advantage, as variance the policy gradient cannot use: trained that
-    way (27 M agent-steps in 14 min) the reward per drone-step stayed flat, below idle's.
+    way (40 M agent-steps in 14 min) the reward per drone-step stayed flat, below idle's.
     """
 
     def get_critic(self, group: str) -> TensorDictModule:

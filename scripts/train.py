@@ -60,6 +60,7 @@ from herdsim.scripts.learning_curves import (
     checkpoint_path,
     clear_curve,
     curve_seeds,
+    curve_summary,
     score_checkpoints,
 )
 
@@ -580,7 +581,7 @@ def train(args: Args) -> Trained:
         n = args.sizes[-1]
         curve = score_checkpoints(out, "aggregate", n, curve_seeds(args.curve_seeds), args.episode_seconds,
                                   title=f"PPO (SB3): aggregate, n = {n}: score of the saved actors")
-        meta["score_curve"] = [{k: r[k] for k in ("agent_steps", "wall_s", "score", "score_ci")} for r in curve]
+        meta["score_curve"] = curve_summary(curve)
     if args.eval_seeds:
         meta["evaluation"] = evaluate(checkpoint, "aggregate", args.eval_sizes, args.eval_seeds, out / "eval")
     write_json(checkpoint.with_suffix(".json"), meta)
