@@ -29,7 +29,8 @@ class NeighbourGraph:
         j: ``(e,)`` int64, neighbour robot of each edge.
         offset: ``(e, d)`` float, ``p_j − p_i`` in metres.
         distance: ``(e,)`` float, ``‖p_j − p_i‖`` in metres.
-        azimuth: ``(e,)`` float, world-frame bearing atan2 of ``p_j − p_i`` (x, y), radians in (−π, π].
+        sector: ``(e,)`` int64 vision sector of each edge where known (a line-of-sight graph, from
+            :func:`line_of_sight` with its ``n_sectors`` and ``heading``), else None.
     """
 
     n: int
@@ -37,7 +38,13 @@ class NeighbourGraph:
     j: np.ndarray
     offset: np.ndarray
     distance: np.ndarray
-    azimuth: np.ndarray
+    sector: np.ndarray | None = None
+
+    @functools.cached_property
+    def azimuth(self) -> np.ndarray:
+        """``(e,)`` float, world-frame bearing atan2 of ``p_j − p_i`` (x, y), radians in [−π, π] (on first use:
+        the line-of-sight kernels find sectors from the offsets and rarely need it)."""
+        return np.arctan2(self.offset[:, 1], self.offset[:, 0])
 
     @functools.cached_property
     def degree(self) -> np.ndarray:
@@ -52,8 +59,7 @@ class NeighbourGraph:
         """The graph restricted to ``edges``, already sorted ascending."""
         return NeighbourGraph(
             self.n, self.i[edges], self.j[edges], np.take(self.offset, edges, axis=0), self.distance[edges],
-            self.azimuth[edges],
-        )
+            None if self.sector is None else self.sector[edges])
 
     def sum_over_edges(self, values: np.ndarray) -> np.ndarray:
         """Sum per-edge ``values`` into their receiving robot.
@@ -108,7 +114,7 @@ def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
     if distance.size and distance.max() >= radius:  # candidates are inclusive (≤ r); eq. 2 is strict
         keep = distance < radius
         i, j, offset, distance = i[keep], j[keep], offset[keep], distance[keep]
-    return NeighbourGraph(n, i, j, offset, distance, np.arctan2(offset[:, 1], offset[:, 0]))
+    return NeighbourGraph(n, i, j, offset, distance)
 
 
 def _candidate_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
@@ -146,18 +152,17 @@ def world_metric_graph(positions: np.ndarray, alive: np.ndarray, radius: float) 
             live = np.flatnonzero(alive[w])
             g = metric_graph(positions[w, live], radius) if live.size >= 2 else None
             if g is not None:
-                parts.append((w * n + live[g.i], w * n + live[g.j], g.offset, g.distance, g.azimuth))
+                parts.append((w * n + live[g.i], w * n + live[g.j], g.offset, g.distance))
         if not parts:
             return _empty_graph(worlds * n, positions.shape[-1])
-        i, j, offset, distance, azimuth = (np.concatenate(x) for x in zip(*parts, strict=True))
-        return NeighbourGraph(worlds * n, i, j, offset, distance, azimuth)
+        return NeighbourGraph(worlds * n, *(np.concatenate(x) for x in zip(*parts, strict=True)))
     edges = dense_world_edges(np.ascontiguousarray(positions), np.ascontiguousarray(alive, dtype=bool), float(radius))
     return NeighbourGraph(worlds * n, *edges)
 
 
 def _empty_graph(n: int, d: int) -> NeighbourGraph:
     empty = np.zeros(0, dtype=np.int64)
-    return NeighbourGraph(n, empty, empty.copy(), np.zeros((0, d)), np.zeros(0), np.zeros(0))
+    return NeighbourGraph(n, empty, empty.copy(), np.zeros((0, d)), np.zeros(0))
 
 
 def sector_index(azimuth: np.ndarray, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:
@@ -194,12 +199,19 @@ def line_of_sight(
         not symmetric in general) and the ``(n,)`` bool role flag ς_i, True for a herding (boundary)
         robot, i.e. one with fewer than m occupied sectors.
     """
-    headings = np.ascontiguousarray(np.broadcast_to(np.asarray(heading, dtype=float), (graph.n,)))
+    if np.ndim(heading) == 0:
+        headings = np.full(graph.n, float(heading))
+    else:
+        headings = np.ascontiguousarray(np.broadcast_to(np.asarray(heading, dtype=float), (graph.n,)))
     chosen = np.empty(graph.i.size, dtype=bool)
     herding = np.empty(graph.n, dtype=bool)
+    sector = np.empty(graph.i.size, dtype=np.int64)
+    offset = np.ascontiguousarray(graph.offset)
     # nearest per (robot, sector) in one compiled pass, O(e); exact distance ties keep the first edge
-    line_of_sight_edges(graph.i, graph.azimuth, graph.distance, headings, graph.n, int(n_sectors), chosen, herding)
-    return graph._take(np.flatnonzero(chosen)), herding
+    line_of_sight_edges(graph.i, offset, graph.distance, headings, graph.n, int(n_sectors), chosen, herding, sector)
+    edges = np.flatnonzero(chosen)
+    return NeighbourGraph(graph.n, graph.i[edges], graph.j[edges], offset[edges], graph.distance[edges],
+                          sector[edges]), herding
 
 
 def sector_table(los: NeighbourGraph, n_sectors: int = 6, heading: float | np.ndarray = 0.0) -> np.ndarray:

@@ -33,7 +33,7 @@ from herdsim.controllers.flight_kernels import cached_on_disk
 @numba.njit(cache=True, nogil=True)
 def dense_world_edges(
     positions: np.ndarray, alive: np.ndarray, radius: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Metric edges of ``n_worlds`` worlds from their dense distance tables.
 
     Args:
@@ -42,8 +42,9 @@ def dense_world_edges(
         radius: r_s, metres (strict, as eq. 2).
 
     Returns:
-        ``(i, j, offset, distance, azimuth)``: ``(e,)`` int64 receiving and neighbour nodes (``w * n + k``),
-        ``(e, d)`` ``p_j − p_i``, ``(e,)`` ``‖p_j − p_i‖`` and ``(e,)`` atan2 of its (x, y), radians.
+        ``(i, j, offset, distance)``: ``(e,)`` int64 receiving and neighbour nodes (``w * n + k``),
+        ``(e, d)`` ``p_j − p_i`` and ``(e,)`` ``‖p_j − p_i‖``. The bearings are left to
+        ``NeighbourGraph.azimuth`` (computed on first use): atan2 was most of this kernel's time.
     """
     worlds, n, d = positions.shape
     threshold = radius * radius * (1.0 + 1e-12)
@@ -68,7 +69,6 @@ def dense_world_edges(
     j = np.empty(count, dtype=np.int64)
     offset = np.empty((count, d))
     distance = np.empty(count)
-    azimuth = np.empty(count)
     e = 0
     for w in range(worlds):  # pass 2: both directions, sorted by receiving node then neighbour
         for a in range(n):
@@ -83,9 +83,8 @@ def dense_world_edges(
                 i[e] = w * n + a
                 j[e] = w * n + b
                 distance[e] = math.sqrt(squared)
-                azimuth[e] = math.atan2(offset[e, 1], offset[e, 0])
                 e += 1
-    return i, j, offset, distance, azimuth
+    return i, j, offset, distance
 
 
 @numba.njit(cache=True, nogil=True)
@@ -277,9 +276,21 @@ def reward_terms_into(
 
 
 TWO_PI = 2.0 * math.pi
+BEARING_ERROR = 0.004
+"""Largest error of :func:`_approximate_bearing`, rad (measured 0.0038 on a 10⁷-point sweep of the circle)."""
+SECTOR_MARGIN = 0.01
+"""Bearings nearer than this to a sector edge (rad) take the exact ``atan2`` (2.5× :data:`BEARING_ERROR`)."""
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
+def _turn(relative: float) -> float:
+    """``relative % 2π`` as Python and ``np.mod`` compute it (fmod, then into [0, 2π)), without numba's
+    exception path for a zero divisor, which slows every loop that holds it."""
+    wrapped = np.fmod(relative, TWO_PI)
+    return wrapped + TWO_PI if wrapped < 0.0 else abs(wrapped)
+
+
+@numba.njit(cache=True, nogil=True)
 def _sector(azimuth: float, heading: float, n_sectors: int) -> int:
     """The vision sector of a bearing (as ``graph.sector_index``: one wrap for heading 0, else a modulo)."""
     relative = azimuth - heading
@@ -287,30 +298,72 @@ def _sector(azimuth: float, heading: float, n_sectors: int) -> int:
         if relative < 0.0:
             relative += TWO_PI
     else:
-        relative = relative % TWO_PI
+        relative = _turn(relative)
     return min(int(relative * (n_sectors / TWO_PI)), n_sectors - 1)
 
 
 @numba.njit(cache=True, nogil=True)
+def _approximate_bearing(dx: float, dy: float) -> float:
+    """atan2(dy, dx) within :data:`BEARING_ERROR` rad, from atan t ≈ t (π/4 + 0.273 (1 − t)) on [0, 1].
+
+    Written as selects, not branches: the quadrant of a neighbour is a coin flip the CPU cannot predict.
+    """
+    ax, ay = abs(dx), abs(dy)
+    longer = max(ax, ay)
+    t = min(ax, ay) / longer if longer > 0.0 else 0.0  # a coincident pair: 0 (the caller takes atan2 there)
+    bearing = t * (0.25 * math.pi + 0.273 * (1.0 - t))
+    bearing = 0.5 * math.pi - bearing if ay > ax else bearing
+    bearing = math.pi - bearing if dx < 0.0 else bearing
+    return -bearing if dy < 0.0 else bearing
+
+
+@numba.njit(cache=True, nogil=True)
+def _sector_of_offset(dx: float, dy: float, heading: float, n_sectors: int, per_radian: float, margin: float) -> int:
+    """``_sector(atan2(dy, dx), heading, n_sectors)`` exactly, mostly without the atan2 (a quarter of the cost).
+
+    The approximate bearing decides wherever it is more than ``margin`` sectors (:data:`SECTOR_MARGIN` in
+    radians) from a sector edge (its error is far smaller, so both bearings fall in the same sector); nearer
+    an edge, on an axis, or for a coincident pair the exact bearing does. ``per_radian`` is ``n_sectors / 2π``.
+    """
+    relative = _approximate_bearing(dx, dy) - heading
+    if heading == 0.0:
+        relative += TWO_PI if relative < 0.0 else 0.0
+    else:
+        relative = _turn(relative)
+    scaled = relative * per_radian
+    below = int(scaled)
+    fraction = scaled - below
+    if (dx != 0.0) & (dy != 0.0) & (fraction > margin) & (fraction < 1.0 - margin):  # False for NaN
+        return min(below, n_sectors - 1)
+    return _sector(math.atan2(dy, dx), heading, n_sectors)
+
+
+@numba.njit(cache=True, nogil=True)
 def line_of_sight_edges(
-    i: np.ndarray, azimuth: np.ndarray, distance: np.ndarray, heading: np.ndarray, n: int, n_sectors: int,
-    chosen: np.ndarray, herding: np.ndarray,
+    i: np.ndarray, offset: np.ndarray, distance: np.ndarray, heading: np.ndarray, n: int, n_sectors: int,
+    chosen: np.ndarray, herding: np.ndarray, sector: np.ndarray,
 ) -> None:
-    """The line-of-sight subset of a metric graph (eqs. 10–11) and the roles, in place.
+    """The line-of-sight subset of a metric graph (eqs. 10–11), the roles and every edge's sector, in place.
 
     Args:
-        i, azimuth, distance: ``(e,)`` receiving robot, bearing (rad) and length (m) of each edge.
+        i, offset, distance: ``(e,)`` receiving robot, ``(e, ≥2)`` ``p_j − p_i`` and ``(e,)`` length (m) of
+            each edge.
         heading: ``(n,)`` sector origin θ_i of each robot, rad.
         n: robots; n_sectors: sectors m.
         chosen: ``(e,)`` bool, set True on the nearest edge of each (robot, sector); an exact tie keeps the
             first edge.
         herding: ``(n,)`` bool, set True where a robot has fewer than m occupied sectors (ς_i).
+        sector: ``(e,)`` int64, set to each edge's vision sector (as ``graph.sector_index`` of its bearing).
     """
+    per_radian = n_sectors / TWO_PI
+    margin = SECTOR_MARGIN * per_radian
+    for e in range(i.size):  # the sectors first: a loop of arithmetic without the data-dependent branches below
+        sector[e] = _sector_of_offset(offset[e, 0], offset[e, 1], heading[i[e]], n_sectors, per_radian, margin)
     best = np.full(n * n_sectors, -1, dtype=np.int64)
     for e in range(i.size):
-        key = i[e] * n_sectors + _sector(azimuth[e], heading[i[e]], n_sectors)
-        if best[key] < 0 or distance[e] < distance[best[key]]:
-            best[key] = e
+        k = i[e] * n_sectors + sector[e]
+        if best[k] < 0 or distance[e] < distance[best[k]]:
+            best[k] = e
         chosen[e] = False
     for r in range(n):
         occupied = 0
@@ -325,7 +378,7 @@ def line_of_sight_edges(
 def fill_observations(
     velocities: np.ndarray, altitude_error: np.ndarray, p_hat: np.ndarray, v_hat: np.ndarray, a_hat: np.ndarray,
     positions: np.ndarray, herding: np.ndarray, alive: np.ndarray, los_i: np.ndarray, los_j: np.ndarray,
-    los_offset: np.ndarray, los_azimuth: np.ndarray, relative: np.ndarray, heading: float,
+    los_offset: np.ndarray, los_sector: np.ndarray, relative: np.ndarray,
     sector_columns: np.ndarray, herding_column: int, limit: float, obs: np.ndarray,
 ) -> None:
     """Every drone's observation (``ObservationLayout``) into ``obs``, clipped to ±``limit``.
@@ -334,15 +387,16 @@ def fill_observations(
         velocities: ``(n, 3)``; altitude_error: ``(n,)``; p_hat, v_hat, a_hat, positions: ``(n, 2)``
             (swarm units).
         herding, alive: ``(n,)`` bool; rows of dead drones are zero.
-        los_i, los_j, los_offset, los_azimuth: the line-of-sight edges (``(e,)``, ``(e,)``, ``(e, ≥2)``, ``(e,)``).
+        los_i, los_j, los_offset, los_sector: the line-of-sight edges (``(e,)``, ``(e,)``, ``(e, ≥2)``) and the
+            ``(e,)`` int64 vision sector of each.
         relative: ``(e, 2)`` measured v_j − v_i of the edges, or ``(0, 2)``: from ``velocities``.
-        heading: sector origin, rad; sector_columns: ``(m, 5)`` columns of each sector's fields;
+        sector_columns: ``(m, 5)`` columns of each sector's fields;
         herding_column: column of ς.
         limit: clip bound (``OBS_LIMIT``).
         obs: ``(n, obs_dim)`` float32, overwritten (columns 0–9 are the layout's fixed own-state fields:
             velocity, altitude error, centre offset, centre velocity, centre acceleration).
     """
-    n, m = obs.shape[0], sector_columns.shape[0]
+    n = obs.shape[0]
     obs[:] = 0.0
     for r in range(n):
         if not alive[r]:
@@ -360,7 +414,7 @@ def fill_observations(
         r = los_i[e]
         if not alive[r]:
             continue
-        k = _sector(los_azimuth[e], heading, m)
+        k = los_sector[e]
         obs[r, sector_columns[k, 0]] = los_offset[e, 0]
         obs[r, sector_columns[k, 1]] = los_offset[e, 1]
         for c in range(2):
@@ -398,11 +452,11 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     shepherding_on_observations(np.zeros((1, 11)), np.zeros((1, 5), dtype=np.int64), 0, rows,
                                 np.array([1.0, 1.0, 1.0, 1.0, 0.1, 0.5, 2.0, 0.0]), False, False, 0.0,
                                 np.zeros((1, 2), dtype=np.float32))
-    line_of_sight_edges(one, rows, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
+    line_of_sight_edges(one, x, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_), one.copy())
     flags = np.ones(1, dtype=np.bool_)
     reward_terms_into(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1)), flags[None],
                       flags[None], flags[None], x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(1), np.ones(9),
                       np.ones(5), np.zeros((9, 1, 1)))
-    fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, rows, np.zeros((0, 2)), 0.0,
+    fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, one, np.zeros((0, 2)),
                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     return time.perf_counter() - start

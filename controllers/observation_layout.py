@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from herdsim.controllers.base import check_range
-from herdsim.controllers.graph import NeighbourGraph
+from herdsim.controllers.graph import NeighbourGraph, sector_index
 from herdsim.controllers.graph_kernels import fill_observations
 from herdsim.controllers.negotiation import VirtualCentre
 
@@ -133,7 +133,8 @@ def build_observations(
         los: line-of-sight graph over the n drones (from ``line_of_sight`` with ``layout.n_sectors``).
         herding: ``(n,)`` bool role flags ς.
         alive: ``(n,)`` bool; rows of other drones are all zero.
-        heading: sector origin θ in rad (as given to ``line_of_sight``).
+        heading: sector origin θ in rad (as given to ``line_of_sight``); used only where ``los`` carries no
+            ``sector`` (a graph not made by ``line_of_sight``).
         measured_relative: ``(e, 2)`` measured v_j − v_i of the ``los`` edges (None: from ``velocities``).
 
     Returns:
@@ -141,12 +142,13 @@ def build_observations(
     """
     obs = np.empty((velocities.shape[0], layout.size), dtype=np.float32)
     relative = np.zeros((0, 2)) if measured_relative is None else np.asarray(measured_relative, dtype=float)
+    sector = los.sector if los.sector is not None else sector_index(los.azimuth, layout.n_sectors, heading)
 
     def rows(x: np.ndarray, dtype: type = float) -> np.ndarray:
         return np.ascontiguousarray(x, dtype=dtype)
 
     fill_observations(rows(velocities), rows(altitude_error), rows(centre.p_hat), rows(centre.v_hat),
                       rows(centre.a_hat), rows(positions), rows(herding, bool), rows(alive, bool), los.i, los.j,
-                      rows(los.offset), los.azimuth, rows(relative), float(heading), layout.sector_columns,
+                      rows(los.offset), sector, rows(relative), layout.sector_columns,
                       layout.slices["herding"].start, OBS_LIMIT, obs)
     return obs

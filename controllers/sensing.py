@@ -83,7 +83,7 @@ def noisy_graph(graph: NeighbourGraph, sigma: float, rng: np.random.Generator) -
         return graph
     offset = graph.offset + rng.normal(0.0, sigma, graph.offset.shape)
     distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
-    return NeighbourGraph(graph.n, graph.i, graph.j, offset, distance, np.arctan2(offset[:, 1], offset[:, 0]))
+    return NeighbourGraph(graph.n, graph.i, graph.j, offset, distance)
 
 
 class SensingModel:

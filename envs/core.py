@@ -643,7 +643,7 @@ class SwarmCore:
         lo, hi = np.searchsorted(los.i, [world * self.n, (world + 1) * self.n])  # edges sorted by receiver
         base = world * self.n
         return NeighbourGraph(self.n, los.i[lo:hi] - base, los.j[lo:hi] - base, los.offset[lo:hi],
-                              los.distance[lo:hi], los.azimuth[lo:hi])
+                              los.distance[lo:hi], None if los.sector is None else los.sector[lo:hi])
 
     def render(self, world: int = 0) -> np.ndarray:
         """``(height, width, 3)`` uint8 frame of ``world`` (MuJoCo: the renderer of ``herdsim fly``)."""

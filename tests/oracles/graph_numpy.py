@@ -7,7 +7,7 @@ import numpy as np
 
 
 def dense_world_edges(positions: np.ndarray, alive: np.ndarray, radius: float):
-    """``(i, j, offset, distance, azimuth)`` of ``(n_worlds, n, d)`` positions, as the kernel documents."""
+    """``(i, j, offset, distance)`` of ``(n_worlds, n, d)`` positions, as the kernel documents."""
     worlds, n, _ = positions.shape
     squared = np.zeros((worlds, n, n))
     for x in np.moveaxis(positions, -1, 0):  # one coordinate at a time
@@ -23,7 +23,7 @@ def dense_world_edges(positions: np.ndarray, alive: np.ndarray, radius: float):
     distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
     keep = distance < radius
     i, j, offset, distance = i[keep], j[keep], offset[keep], distance[keep]
-    return i, j, offset, distance, np.arctan2(offset[:, 1], offset[:, 0])
+    return i, j, offset, distance
 
 
 def first_min_per_key(key: np.ndarray, values: np.ndarray, n_keys: int) -> np.ndarray:
