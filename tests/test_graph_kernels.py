@@ -1,16 +1,21 @@
 """The compiled graph kernels equal the numpy formulations they replaced (tests/oracles/graph_numpy.py):
 the dense metric graph edge for edge (random batches of worlds, dead robots, pairs exactly at the sensing
 range), the line-of-sight selection and roles (exact distance ties, headings), and the observations
-(exactly, float32, dead drones, measured relative velocities, clipping)."""
+(exactly, float32, dead drones, measured relative velocities, clipping), and the sectors found from offsets
+without atan2 equal the atan2 ones."""
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracles import graph_numpy as oracle
 
+from herdsim.controllers import graph_kernels
 from herdsim.controllers.graph import line_of_sight, metric_graph, world_metric_graph
 from herdsim.controllers.graph_kernels import dense_world_edges
 from herdsim.controllers.negotiation import VirtualCentre
@@ -103,3 +108,43 @@ def test_observation_kernel_equals_the_numpy_builder(seed, n, m, alive, measured
     want = oracle.build_observations(*args, measured_relative=relative)
     assert got.dtype == np.float32
     np.testing.assert_array_equal(got, want)
+
+
+@numba.njit
+def _sectors(dx: np.ndarray, dy: np.ndarray, heading: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """(fast, exact) sector of each offset: the kernels' approximate-bearing path and ``_sector(atan2)``."""
+    fast = np.empty(dx.size, dtype=np.int64)
+    exact = np.empty(dx.size, dtype=np.int64)
+    per_radian = m / graph_kernels.TWO_PI
+    for k in range(dx.size):
+        fast[k] = graph_kernels._sector_of_offset(dx[k], dy[k], heading[k], m, per_radian,
+                                                  graph_kernels.SECTOR_MARGIN * per_radian)
+        exact[k] = graph_kernels._sector(math.atan2(dy[k], dx[k]), heading[k], m)
+    return fast, exact
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 12), heading=st.sampled_from(["zero", "random"]),
+       scale=st.sampled_from([1e-9, 1.0, 1e6]))
+def test_sectors_from_offsets_equal_the_atan2_sectors(seed, m, heading, scale):
+    """The approximate bearing never changes a sector, also on and next to the sector edges (where it hands over
+    to atan2), on the axes, for coincident pairs and on lattices whose bearings sit on the edges."""
+    rng = np.random.default_rng(seed)
+    edge = 2.0 * np.pi * rng.integers(0, m, 4000) / m + rng.choice([0.0, 1e-15, -1e-15, 1e-3, -1e-3, 0.012], 4000)
+    angle = np.concatenate([rng.uniform(-np.pi, np.pi, 4000), edge])
+    length = scale * np.exp(rng.uniform(-3.0, 3.0, angle.size))
+    grid = rng.integers(-6, 7, size=(2000, 2)).astype(float) * 1.5  # axes, diagonals, (0, 0)
+    dx = np.concatenate([length * np.cos(angle), grid[:, 0], [0.0, -0.0, 0.0, 1.0, -1.0]])
+    dy = np.concatenate([length * np.sin(angle), grid[:, 1], [0.0, 0.0, -0.0, -0.0, -0.0]])
+    turn = np.zeros(dx.size) if heading == "zero" else rng.uniform(-4.0, 4.0, dx.size)
+    fast, exact = _sectors(dx, dy, turn, m)
+    np.testing.assert_array_equal(fast, exact)
+    assert np.all((fast >= 0) & (fast < m))
+
+
+def test_the_approximate_bearing_is_within_its_stated_error():
+    angle = np.linspace(-np.pi, np.pi, 200_001)
+    got = np.array([graph_kernels._approximate_bearing(np.cos(a), np.sin(a)) for a in angle[::50]])
+    error = np.abs(np.angle(np.exp(1j * (got - angle[::50]))))
+    assert error.max() < graph_kernels.BEARING_ERROR
+    assert graph_kernels.SECTOR_MARGIN >= 2.0 * graph_kernels.BEARING_ERROR
