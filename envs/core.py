@@ -363,7 +363,7 @@ class SwarmCore:
         else:  # a new array: the last step's observations may still be held by the caller
             self._obs = self._obs.copy()
             self._obs[worlds] = obs[worlds]
-        return obs[worlds], [self._world_info(int(w), force=False) for w in worlds]
+        return obs[worlds], self._infos(np.asarray(worlds), np.zeros(len(worlds), dtype=bool))
 
     def _hold_except(self, rows: np.ndarray) -> tuple:
         """What a reset of ``rows`` must leave unchanged in the other worlds: estimates, roles, graph."""
@@ -433,8 +433,7 @@ class SwarmCore:
         xy = self._positions[:, :2]
         acted = self._alive.copy()
         graph = world_metric_graph(self.positions[..., :2], acted.reshape(b, n), c.sensing_range)
-        node_time = np.repeat(self.time, n)
-        failing = acted & (self._fail_time <= node_time + 1e-9) if c.failures is not None else None
+        failing = acted & (self._fail_time <= np.repeat(self.time, n) + 1e-9) if c.failures is not None else None
         causes = terminations(xy, self._positions[:, 2], self.backend.crashed(), acted, graph, c.termination,
                               failing)
         terminated = np.logical_or.reduce([causes[cause] for cause in TERMINATION_CAUSES])
@@ -460,7 +459,7 @@ class SwarmCore:
         truncated = self.steps >= self.max_steps
         over = truncated | ~alive.any(axis=1)
         self._obs = obs
-        info = [self._world_info(w, force=bool(over[w])) for w in range(b)]
+        info = self._infos(np.arange(b), over)
         for w in np.flatnonzero(over):
             self._ended[w] = TIME_LIMIT if truncated[w] else "no_drone_left"
             if truncated[w]:
@@ -505,7 +504,7 @@ class SwarmCore:
         zero reward (the backend restored the state before the step)."""
         b, n = self.n_worlds, self.n
         none = np.zeros((b, n), dtype=bool)
-        info = [self._world_info(w, force=True) for w in range(b)]
+        info = self._infos(np.arange(b), np.ones(b, dtype=bool))
         for w in range(b):
             self._ended[w] = reason
             info[w]["truncation_reason"] = reason
@@ -554,11 +553,14 @@ class SwarmCore:
         return build_observations(self.layout, velocities, altitude_error, centre, seen.positions, los,
                                   self._herding, alive, measured_relative=relative)
 
-    def _world_info(self, world: int, force: bool) -> dict[str, Any]:
+    def _infos(self, worlds: np.ndarray, force: np.ndarray) -> list[dict[str, Any]]:
+        """One info dict per world of ``worlds`` ((k,) int): ``metrics`` where ``force`` ((k,) bool) or every
+        ``metrics_every`` steps, if the world has two drones or more; ``{}`` otherwise (new dicts each)."""
         every = self.config.metrics_every
-        if not (force or (every and self.steps[world] % every == 0)) or self.alive[world].sum() < 2:
-            return {}
-        return {"metrics": self.metrics(world)}
+        due = force | (self.steps[worlds] % every == 0) if every else force
+        due = due & (self.alive[worlds].sum(axis=1) >= 2)
+        return [{"metrics": self.metrics(int(w))} if d else {} for w, d in zip(worlds.tolist(), due.tolist(),
+                                                                             strict=True)]
 
     # --- read-outs -----------------------------------------------------------------------------------
 
