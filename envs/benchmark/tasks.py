@@ -178,6 +178,8 @@ class WorldReferences:
 
     def __call__(self, t: float | np.ndarray) -> ReferenceSample:
         t = np.asarray(t, dtype=float)
+        if t.ndim == 1 and len(self.references) == 1:  # one world: its reference at (1,) times, (1, d) arrays
+            return ReferenceSample(*sample_reference(self.references[0], t))
         if t.ndim == 1:
             samples = [ref(float(tw)) for ref, tw in zip(self.references, t, strict=True)]
             return ReferenceSample(*(np.stack([np.asarray(getattr(x, f), dtype=float) for x in samples])
