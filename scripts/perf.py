@@ -12,10 +12,12 @@ TARGETS = {
     "scene": "herdsim.scripts.perf_scene",
     "torchrl": "herdsim.scripts.perf_torchrl",
 }
+ON_REQUEST = {"compare": "herdsim.scripts.perf_compare"}
+"""Benchmarks that ``all`` leaves out (``compare`` needs a ``--base`` revision)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("target", choices=[*TARGETS, "all"], help="what to benchmark")
+    parser.add_argument("target", choices=[*TARGETS, *ON_REQUEST, "all"], help="what to benchmark")
     parser.add_argument("rest", nargs=argparse.REMAINDER, help="options passed to the benchmark")
 
 
@@ -23,5 +25,5 @@ def run(args: argparse.Namespace) -> int:
     targets = list(TARGETS) if args.target == "all" else [args.target]
     for name in targets:
         print(f"\n## herdsim perf {name}\n")
-        importlib.import_module(TARGETS[name]).main(args.rest)
+        importlib.import_module({**TARGETS, **ON_REQUEST}[name]).main(args.rest)
     return 0

@@ -1,0 +1,258 @@
+"""``herdsim perf compare``: this checkout against an older revision, in alternating short slices.
+
+    herdsim perf compare --base 27f78a7
+    herdsim perf compare --base HEAD~3 --cases vec:pointmass:64:20 mission --rounds 30
+
+On a shared machine the speed of one process drifts by ±50 % within a minute, so two benchmark runs one
+after the other compare the machine's moods, not the code. Here two worker processes, one importing the
+``--base`` revision (a temporary ``git worktree``) and one this checkout, build every case once and then run
+it in turns, ``--slice`` seconds each, ``--rounds`` times (who goes first alternates). Each round gives one
+ratio new / base under nearly the same load; the table shows the median rate of each side, the median ratio
+and its interquartile range. Both workers run with ``OMP_NUM_THREADS=1``.
+
+Cases (``--cases``), each scripted (the shepherding law on the observations):
+
+* ``vec:BACKEND:WORLDS:N``: the native vector env (``HerdVectorEnv``), agent-steps/s;
+* ``parallel:BACKEND:N`` / ``gym:BACKEND:N``: one world behind PettingZoo's ``ParallelEnv`` or the Gymnasium
+  env, agent-steps/s (episodes reset as they end);
+* ``mission``: the 50-drone flight of ``herdsim fly`` from 12 s on (airborne, aggregating), real-time factor.
+
+The worker file is run by path and imports only APIs older revisions have too, so either side may be any
+revision since the batched core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+DEFAULT_CASES = ("vec:pointmass:64:20", "vec:pointmass:16:20", "vec:mujoco:16:50", "parallel:pointmass:50",
+                 "gym:pointmass:50", "parallel:mujoco:50", "mission")
+READY = "ready"
+
+
+# --- the worker: runs in its own process, importing whichever herdsim PYTHONPATH gives ----------------------
+
+def _vector_case(backend: str, worlds: int, n: int) -> Callable[[float], float]:
+    from herdsim.controllers.policies import ShepherdingPolicy
+    from herdsim.envs.vector_env import HerdVectorEnv
+
+    envs = HerdVectorEnv(num_envs=worlds, backend=backend, n_drones=n, task="aggregate")
+    law, state = ShepherdingPolicy(), {"obs": envs.reset(seed=0)[0]}
+
+    def run(seconds: float) -> float:
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            obs = state["obs"]
+            state["obs"], _, _, _, info = envs.step(law(obs.reshape(worlds * n, -1)).reshape(worlds, n, -1))
+            steps += int(info["acted"].sum())
+        return steps / (time.perf_counter() - start)
+
+    return run
+
+
+def _single_case(api: str, backend: str, n: int) -> Callable[[float], float]:
+    import numpy as np
+
+    from herdsim.controllers.policies import ShepherdingPolicy
+    from herdsim.envs.gym_env import HerdGymEnv
+    from herdsim.envs.pettingzoo_env import HerdParallelEnv
+
+    law = ShepherdingPolicy()
+    if api == "parallel":
+        env = HerdParallelEnv(backend=backend, n_drones=n, task="aggregate")
+
+        def act(obs: dict) -> dict:
+            return dict(zip(env.agents, law(np.stack([obs[a] for a in env.agents])), strict=True))
+
+        def live(obs: dict) -> int:
+            return len(env.agents)
+
+        def ended(out: tuple) -> bool:
+            return not env.agents
+    else:
+        env = HerdGymEnv(backend=backend, n_drones=n, task="aggregate")
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            return law(obs)
+
+        def live(obs: np.ndarray) -> int:
+            return int(env.core.alive.sum())
+
+        def ended(out: tuple) -> bool:
+            return bool(out[2] or out[3])
+
+    state = {"obs": env.reset(seed=0)[0]}
+
+    def run(seconds: float) -> float:
+        steps, start, obs = 0, time.perf_counter(), state["obs"]
+        while time.perf_counter() - start < seconds:
+            steps += live(obs)
+            out = env.step(act(obs))
+            obs = env.reset()[0] if ended(out) else out[0]
+        state["obs"] = obs
+        return steps / (time.perf_counter() - start)
+
+    return run
+
+
+def _mission_case() -> Callable[[float], float]:
+    from herdsim.envs.flight import FlightMission, MissionConfig
+
+    mission = FlightMission(MissionConfig(n_drones=50, seconds=600.0))
+    mission.reset()
+    for _ in range(600):  # 12 s: airborne and aggregating
+        mission.step()
+    dt = mission.core.dt
+
+    def run(seconds: float) -> float:
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            mission.step()
+            steps += 1
+        return steps * dt / (time.perf_counter() - start)
+
+    return run
+
+
+def parse_case(spec: str) -> tuple:
+    """``--cases`` entry → ``(kind, *arguments)``; ``ValueError`` saying the accepted forms if malformed."""
+    kind, *rest = spec.split(":")
+    forms = "use vec:BACKEND:WORLDS:N, parallel:BACKEND:N, gym:BACKEND:N or mission (BACKEND pointmass or mujoco)"
+    shapes = {"vec": 3, "parallel": 2, "gym": 2, "mission": 0}
+    if shapes.get(kind) != len(rest) or (rest and rest[0] not in ("pointmass", "mujoco")):
+        raise ValueError(f"unknown case {spec!r}: {forms}")
+    try:
+        sizes = [int(x) for x in rest[1:]]
+    except ValueError:
+        raise ValueError(f"case {spec!r}: worlds and drones must be integers; {forms}") from None
+    if any(x < 1 for x in sizes):
+        raise ValueError(f"case {spec!r}: worlds and drones must be at least 1")
+    return (kind, *rest[:1], *sizes)
+
+
+def make_case(spec: str) -> Callable[[float], float]:
+    """The timed callable of one ``--cases`` entry (see the module docstring)."""
+    kind, *arguments = parse_case(spec)
+    if kind == "vec":
+        return _vector_case(*arguments)
+    if kind == "mission":
+        return _mission_case()
+    return _single_case(kind, *arguments)
+
+
+def worker(cases: list[str]) -> None:
+    """Build ``cases``, warm each up, say ``ready``; then answer every ``CASE SECONDS`` line with a rate."""
+    built = {spec: make_case(spec) for spec in cases}
+    for run in built.values():
+        run(0.3)
+    print(READY, flush=True)
+    for line in sys.stdin:
+        spec, seconds = line.split()
+        print(built[spec](float(seconds)), flush=True)
+
+
+# --- the driver -------------------------------------------------------------------------------------------
+
+def checkout(revision: str, root: Path, into: Path) -> Path:
+    """A detached ``git worktree`` of ``revision`` under ``into``, importable as ``herdsim`` from the returned
+    folder (a ``herdsim`` link to the worktree); ``ValueError`` naming the revision if git cannot make it."""
+    tree = into / "tree"
+    done = subprocess.run(["git", "-C", str(root), "worktree", "add", "--detach", "-q", str(tree), revision],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ValueError(f"cannot check out --base {revision!r}: {done.stderr.strip()}")
+    (into / "herdsim").symlink_to(tree, target_is_directory=True)
+    return into
+
+
+def spawn(python_path: str | None, cases: list[str]) -> subprocess.Popen:
+    """A worker process over ``cases`` importing herdsim from ``python_path`` (None: the installed one)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env.pop("PYTHONPATH", None)
+    if python_path is not None:
+        env["PYTHONPATH"] = python_path
+    proc = subprocess.Popen([sys.executable, __file__, "--worker", *cases], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True, env=env)
+    if proc.stdout.readline().strip() != READY:
+        proc.kill()
+        raise RuntimeError(f"a benchmark worker (PYTHONPATH={python_path}) failed to start; its error is above")
+    return proc
+
+
+def compare(base: subprocess.Popen, new: subprocess.Popen, case: str, rounds: int, seconds: float) -> dict:
+    """Alternate ``case`` on the two workers ``rounds`` times; median rates, median ratio and its quartiles."""
+    def ask(proc: subprocess.Popen) -> float:
+        proc.stdin.write(f"{case} {seconds}\n")
+        proc.stdin.flush()
+        return float(proc.stdout.readline())
+
+    rates: dict[str, list[float]] = {"base": [], "new": []}
+    for k in range(rounds):
+        order = (("base", base), ("new", new)) if k % 2 == 0 else (("new", new), ("base", base))
+        for name, proc in order:
+            rates[name].append(ask(proc))
+    ratios = [n / b for n, b in zip(rates["new"], rates["base"], strict=True)]
+    low, _, high = statistics.quantiles(ratios, n=4)
+    return {"case": case, "base": statistics.median(rates["base"]), "new": statistics.median(rates["new"]),
+            "ratio": statistics.median(ratios), "ratio_low": low, "ratio_high": high}
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--worker"]:
+        worker(argv[1:])
+        return
+    parser = argparse.ArgumentParser(prog="herdsim perf compare", description=__doc__.split("\n")[0])
+    parser.add_argument("--base", required=True, help="git revision to compare this checkout against")
+    parser.add_argument("--cases", nargs="+", default=list(DEFAULT_CASES))
+    parser.add_argument("--rounds", type=int, default=20, help="alternations per case (at least 4)")
+    parser.add_argument("--slice", type=float, default=0.5, help="seconds of each turn")
+    args = parser.parse_args(argv)
+    if args.rounds < 4 or args.slice <= 0:
+        parser.error("--rounds must be at least 4 and --slice positive")
+    try:
+        for case in args.cases:
+            parse_case(case)
+    except ValueError as err:
+        parser.error(str(err))
+    root = Path(__file__).resolve().parents[1]
+    workers: list[subprocess.Popen] = []
+    with tempfile.TemporaryDirectory(prefix="herdsim-compare-") as scratch:
+        try:
+            base_path = checkout(args.base, root, Path(scratch))
+        except ValueError as err:
+            parser.error(str(err))
+        try:
+            workers.append(spawn(str(base_path), args.cases))
+            workers.append(spawn(None, args.cases))
+            base, new = workers
+            print(f"base {args.base} against this checkout: {args.rounds} alternating {args.slice} s turns per case, "
+                  "one core each (agent-steps/s; mission: real-time factor)\n")
+            print("| case | base | this checkout | this / base (median) | interquartile range |")
+            print("|---|---:|---:|---:|---:|")
+            for case in args.cases:
+                row = compare(base, new, case, args.rounds, args.slice)
+                print(f"| {case} | {row['base']:,.1f} | {row['new']:,.1f} | {row['ratio']:.2f} | "
+                      f"{row['ratio_low']:.2f}–{row['ratio_high']:.2f} |", flush=True)
+            for proc in workers:
+                proc.stdin.close()
+                proc.wait(timeout=30)
+        finally:
+            for proc in workers:  # interrupted or failed: no worker outlives the driver
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+            subprocess.run(["git", "-C", str(root), "worktree", "remove", "--force", str(Path(scratch) / "tree")],
+                           capture_output=True)
+
+
+if __name__ == "__main__":
+    main()

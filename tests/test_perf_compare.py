@@ -1,0 +1,59 @@
+"""``herdsim perf compare``: two workers (a git worktree of the base revision and this checkout) take turns on
+every case and a row per case comes out; no worktree or worker process is left behind; bad cases and
+revisions are refused before anything starts."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from herdsim.scripts.perf_compare import parse_case
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(),
+                                reason="needs a git checkout")
+
+
+def _worktrees() -> list[str]:
+    out = subprocess.run(["git", "-C", str(ROOT), "worktree", "list", "--porcelain"], capture_output=True, text=True)
+    return [line for line in out.stdout.splitlines() if line.startswith("worktree ")]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "herdsim.scripts.perf_compare", *args], capture_output=True,
+                          text=True, timeout=600, cwd=ROOT)
+
+
+def test_compare_against_head_gives_one_row_per_case_and_cleans_up():
+    before = _worktrees()
+    done = _run("--base", "HEAD", "--cases", "vec:pointmass:2:3", "gym:pointmass:3", "--rounds", "4",
+                "--slice", "0.05")
+    assert done.returncode == 0, done.stderr
+    rows = [line for line in done.stdout.splitlines() if line.startswith("| vec:") or line.startswith("| gym:")]
+    assert [row.split("|")[1].strip() for row in rows] == ["vec:pointmass:2:3", "gym:pointmass:3"]
+    for row in rows:
+        base, new, ratio = (float(re.sub(r"[,\s]", "", x)) for x in row.split("|")[2:5])
+        assert base > 0 and new > 0 and ratio > 0
+    assert _worktrees() == before, "the base revision's worktree was left behind"
+    assert not subprocess.run(["pgrep", "-f", "perf_compare.py --worker"], capture_output=True).stdout, \
+        "a worker process outlived the run"
+
+
+@pytest.mark.parametrize("case", ["vec:pointmass:0:5", "vec:pointmass:2", "gym:mujocco:5", "parallel:pointmass:x",
+                                  "mission:5", "train:pointmass:5"])
+def test_malformed_cases_are_refused_naming_the_forms(case):
+    with pytest.raises(ValueError, match=r"vec:BACKEND:WORLDS:N|at least 1"):
+        parse_case(case)
+
+
+def test_an_unknown_revision_is_refused_before_any_worker_starts():
+    before = _worktrees()
+    done = _run("--base", "no-such-revision", "--cases", "mission")
+    assert done.returncode == 2
+    assert "cannot check out --base 'no-such-revision'" in done.stderr
+    assert _worktrees() == before
