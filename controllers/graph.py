@@ -225,10 +225,17 @@ def sector_table(los: NeighbourGraph, n_sectors: int = 6, heading: float | np.nd
     Returns:
         ``(n, m)`` int64 table of neighbour indices, −1 where a sector is empty.
     """
-    heading_e = heading if np.ndim(heading) == 0 else np.asarray(heading)[los.i]
     table = np.full((los.n, n_sectors), -1, dtype=np.int64)
-    table[los.i, sector_index(los.azimuth, n_sectors, heading_e)] = los.j
+    table[los.i, edge_sectors(los, n_sectors, heading)] = los.j
     return table
+
+
+def edge_sectors(graph: NeighbourGraph, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:
+    """``(e,)`` int64 vision sector of each edge: those :func:`line_of_sight` found (``graph.sector``, for its
+    own ``n_sectors`` and ``heading``), else from the bearings (``heading``: scalar or ``(n,)`` per robot)."""
+    if graph.sector is not None:
+        return graph.sector
+    return sector_index(graph.azimuth, n_sectors, heading if np.ndim(heading) == 0 else np.asarray(heading)[graph.i])
 
 
 def connected_components(graph: NeighbourGraph) -> tuple[int, np.ndarray]:

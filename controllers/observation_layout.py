@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from herdsim.controllers.base import check_range
-from herdsim.controllers.graph import NeighbourGraph, sector_index
+from herdsim.controllers.graph import NeighbourGraph, edge_sectors
 from herdsim.controllers.graph_kernels import fill_observations
 from herdsim.controllers.negotiation import VirtualCentre
 
@@ -142,7 +142,7 @@ def build_observations(
     """
     obs = np.empty((velocities.shape[0], layout.size), dtype=np.float32)
     relative = np.zeros((0, 2)) if measured_relative is None else np.asarray(measured_relative, dtype=float)
-    sector = los.sector if los.sector is not None else sector_index(los.azimuth, layout.n_sectors, heading)
+    sector = edge_sectors(los, layout.n_sectors, heading)
 
     def rows(x: np.ndarray, dtype: type = float) -> np.ndarray:
         return np.ascontiguousarray(x, dtype=dtype)
