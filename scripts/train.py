@@ -4,7 +4,7 @@
 (behaviour cloning of the shepherding scheme with DAgger, :mod:`herdsim.scripts.imitation`), or
 ``mappo``, ``ippo``, ``masac`` (BenchMARL on the native TorchRL env, :mod:`herdsim.scripts.marl`).
 
-    herdsim train --seed 0 --max-minutes 42 --out results/train_ppo \
+    herdsim train --seed 0 --max-minutes 25 --out results/train_ppo \
         --checkpoint assets/policies/ppo_aggregate.pt
     herdsim train --total-steps 4096 --sizes 4 --agents 8 --n-steps 128 --batch-size 256 --eval-seeds 2
 
@@ -17,15 +17,19 @@ the PettingZoo authors' own adapter, so the env goes in unchanged. MAPPO (BenchM
 centralised critic, but this task's team signals (connectivity, a shared episode end) are already in
 every drone's reward and observation, and shared PPO is the standard strong baseline for such swarms.
 
-One training choice, applied here in a PettingZoo wrapper (:class:`TeamEpisode`), not in the env:
-**team episode**: the episode ends for every drone when any drone is lost (collision, leaving the arena),
-so a loss costs the whole swarm its future and no slot trains on a dead drone's zero rows. (The alive bonus
-this wrapper used to add, after early PPO runs learnt to collide, is now the env's own ``alive`` reward term.)
+**Wide batches** (the defaults): 640 slots, i.e. 32 swarms of 20, 200 steps each per update (128 000
+samples, 4 epochs of 16 000-sample minibatches), the batch shape of BenchMARL's IPPO here. With the former
+2 swarms × 256 steps and 10 epochs, PPO overfitted each correlated rollout and never beat standing still
+(score −7.9 and −2.2 on 20 seeds; README), while these settings gave 0.34 in 25 minutes.
 
-Curriculum over swarm size: one stage per entry of ``--sizes``, each an equal share of the steps; the
-default ``10 20 20`` trains a third of the run on 10 drones, then two thirds on 20. ``--agents`` slots
-per step stay constant (``agents / n`` swarm copies), and the learning rate falls linearly over the
-whole run.
+One training choice, applied in a PettingZoo wrapper (:class:`TeamEpisode`), not in the env:
+``--team-episode`` ends the episode for every drone when any drone is lost (collision, leaving the arena),
+so a loss costs the whole swarm its future; off by default (each lost drone ends its own slot, as in IPPO),
+since with it the early losses cut every episode short.
+
+Curriculum over swarm size: one stage per entry of ``--sizes`` (default ``20``: none), each an equal share of
+the steps. ``--agents`` slots per step stay constant (``agents / n`` swarm copies), and the learning rate falls
+linearly over ``--total-steps``.
 
 Files in ``--out``: ``progress.csv`` (SB3's log, one row per update: losses, KL, explained variance, and
 ``swarm/*``, the episodes that ended in the update), ``episodes.csv`` (every finished episode),
@@ -71,20 +75,20 @@ log = logging.getLogger(__name__)
 class Args:
     """Settings of one training run (every field is a ``--flag``; see ``herdsim train --help``)."""
 
-    total_steps: int = field(default=18_000_000, metadata={"help": "agent-steps (drone × control step)"})
+    total_steps: int = field(default=60_000_000, metadata={"help": "agent-steps (drone × control step)"})
     seed: int = field(default=0, metadata={"help": "seed of torch, numpy and the env copies"})
-    sizes: tuple[int, ...] = field(default=(10, 20, 20), metadata={
+    sizes: tuple[int, ...] = field(default=(20,), metadata={
         "help": "curriculum: one stage per entry, an equal share of the steps each, in order"})
-    agents: int = field(default=40, metadata={"help": "drone slots per step (a multiple of every size)"})
+    agents: int = field(default=640, metadata={"help": "drone slots per step (a multiple of every size)"})
     episode_seconds: float = field(default=30.0, metadata={"help": "training episode length, s"})
-    team_episode: bool = field(default=True, metadata={"help": "end the episode for all on any loss"})
+    team_episode: bool = field(default=False, metadata={"help": "end the episode for all on any loss"})
     hidden: tuple[int, ...] = field(default=(64, 64), metadata={"help": "hidden widths of actor and critic"})
     learning_rate: float = field(default=3e-4, metadata={"help": "Adam step size at the start"})
     lr_floor: float = field(default=0.1, metadata={
         "help": "the step size falls linearly to this fraction of learning_rate at total_steps"})
-    n_steps: int = field(default=256, metadata={"help": "steps per slot per update (rollout length)"})
-    batch_size: int = field(default=2048, metadata={"help": "minibatch size, samples"})
-    n_epochs: int = field(default=10, metadata={"help": "passes over each rollout"})
+    n_steps: int = field(default=200, metadata={"help": "steps per slot per update (rollout length)"})
+    batch_size: int = field(default=16_000, metadata={"help": "minibatch size, samples"})
+    n_epochs: int = field(default=4, metadata={"help": "passes over each rollout"})
     gamma: float = field(default=0.99, metadata={"help": "discount per control step"})
     gae_lambda: float = field(default=0.95, metadata={"help": "GAE λ"})
     clip_range: float = field(default=0.2, metadata={"help": "PPO clip ε"})
@@ -207,7 +211,7 @@ def command_line(args: Args) -> str:
 
 
 class TeamEpisode(BaseParallelWrapper):
-    """Training view of the swarm env: constant agents, one shared episode end, an alive bonus.
+    """Training view of the swarm env: constant agents and, with ``team``, one shared episode end.
 
     Every possible agent is reported on every step. When a drone is lost (``team=True``) or the time
     limit is reached, every drone is done on that step (lost drones terminated, the others
@@ -261,7 +265,7 @@ def make_vec_env(n: int, copies: int, seeds: list[int], args: Args):
                        task="aggregate", n_drones=n, episode_seconds=args.episode_seconds)
 
 
-def sb3_vec_env(copies: int, *, seed: int = 0, seeds: list[int] | None = None, team: bool = True,
+def sb3_vec_env(copies: int, *, seed: int = 0, seeds: list[int] | None = None, team: bool = False,
                 **config: Any):
     """``copies`` independent swarms as one Stable-Baselines3 VecEnv with one slot per drone (parameter sharing).
 

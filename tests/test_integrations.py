@@ -10,12 +10,13 @@ from herdsim.envs import parallel_env
 
 def test_stable_baselines3_ppo_with_supersuit_parameter_sharing():
     """The README's SB3 example, its env exactly as written (10 drones, default 30 s episodes, four copies
-    seeded 0-3 in TeamEpisode), trained until drones have been lost and the swarms reset; the copies differ.
+    seeded 0-3 in TeamEpisode without the team end), trained until drones have been lost; the copies differ.
+    A lost drone's slot is done once and then reads zero observations and zero reward while its swarm flies on.
 
     Differs: PPO gets ``n_steps=512, batch_size=1024, n_epochs=1`` and ``total_timesteps`` one rollout
-    (4 × 10 × 512 agent steps) instead of SB3's defaults and 100 000 steps: the README's call trains 10 epochs
-    over two rollouts of 81 920 samples, more than 3.5 CPU-minutes here. ``torch.manual_seed(0)`` makes the
-    untrained policy, hence its losses, the same on every run.
+    (4 × 10 × 512 agent steps, 10 s of flight, shorter than an episode) instead of SB3's defaults and 100 000
+    steps: the README's call trains 10 epochs over two rollouts of 81 920 samples, more than 3.5 CPU-minutes
+    here. ``torch.manual_seed(0)`` makes the untrained policy, hence its losses, the same on every run.
     """
     sb3 = pytest.importorskip("stable_baselines3")
     torch = pytest.importorskip("torch")
@@ -23,13 +24,17 @@ def test_stable_baselines3_ppo_with_supersuit_parameter_sharing():
 
     from herdsim.scripts.train import sb3_vec_env
 
-    class Episodes(BaseCallback):
+    class Slots(BaseCallback):
+        """Per step: which slots are done, and which read zero observations and reward."""
+
         def __init__(self) -> None:
             super().__init__()
-            self.ended: list[dict] = []
+            self.done: list[np.ndarray] = []
+            self.blank: list[np.ndarray] = []
 
         def _on_step(self) -> bool:
-            self.ended += [info["herd_episode"] for info in self.locals["infos"] if "herd_episode" in info]
+            self.done.append(np.asarray(self.locals["dones"], dtype=bool).copy())
+            self.blank.append(~np.asarray(self.locals["new_obs"]).any(axis=1) & (self.locals["rewards"] == 0))
             return True
 
     # --- as in the README ---
@@ -39,12 +44,17 @@ def test_stable_baselines3_ppo_with_supersuit_parameter_sharing():
     assert all(not np.allclose(starts[0], starts[k]) for k in range(1, 4)), "the copies start identical"
     torch.manual_seed(0)
     model = sb3.PPO("MlpPolicy", vec, device="cpu", n_steps=512, batch_size=1024, n_epochs=1)
-    episodes = Episodes()
-    model.learn(total_timesteps=4 * 10 * 512, callback=episodes)
+    slots = Slots()
+    model.learn(total_timesteps=4 * 10 * 512, callback=slots)
     assert model.num_timesteps == 4 * 10 * 512
-    lost = [e for e in episodes.ended if e["lost"] > 0]
-    assert lost, f"no drone was lost in {len(episodes.ended)} episodes: the test no longer covers agent loss"
-    assert all(e["seconds"] < 30.0 for e in lost)  # a loss ended those episodes early, and training went on
+    done, blank = np.array(slots.done), np.array(slots.blank)  # (512 steps, 40 slots)
+    first = [int(np.argmax(done[:, k])) for k in range(40) if done[:, k].any()]
+    assert first, "no drone was lost in one rollout: the test no longer covers agent loss"
+    for k in (k for k in range(40) if done[:, k].any()):
+        step = int(np.argmax(done[:, k]))
+        swarm = slice(10 * (k // 10), 10 * (k // 10) + 10)
+        assert not done[step, swarm].all(), f"slot {k}'s loss ended its whole swarm (team=False keeps it flying)"
+        assert blank[step + 1:, k].all(), f"slot {k} reads a non-zero observation or reward after its drone was lost"
     actions, _ = model.predict(vec.reset(), deterministic=True)
     assert actions.shape == (40, 2) and np.isfinite(actions).all()
     vec.close()
