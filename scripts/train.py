@@ -19,8 +19,8 @@ every drone's reward and observation, and shared PPO is the standard strong base
 
 **Wide batches** (the defaults): 640 slots, i.e. 32 swarms of 20, 200 steps each per update (128 000
 samples, 4 epochs of 16 000-sample minibatches), the batch shape of BenchMARL's IPPO here. With the former
-2 swarms × 256 steps and 10 epochs, PPO overfitted each correlated rollout and never beat standing still
-(score −7.9 and −2.2 on 20 seeds; README), while these settings gave 0.34 in 25 minutes.
+2 swarms × 256 steps and 10 epochs, PPO never beat standing still (score −7.9 and −2.2 on 20 seeds; README),
+while these settings gave 0.34 in 25 minutes (one run, seed 0; which setting matters most is not separated).
 
 One training choice, applied in a PettingZoo wrapper (:class:`TeamEpisode`), not in the env:
 ``--team-episode`` ends the episode for every drone when any drone is lost (collision, leaving the arena),
