@@ -282,7 +282,7 @@ SECTOR_MARGIN = 0.01
 """Bearings nearer than this to a sector edge (rad) take the exact ``atan2`` (2.5× :data:`BEARING_ERROR`)."""
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _sector(azimuth: float, heading: float, n_sectors: int) -> int:
     """The vision sector of a bearing (as ``graph.sector_index``: one wrap for heading 0, else a modulo)."""
     relative = azimuth - heading
