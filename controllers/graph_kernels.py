@@ -14,8 +14,16 @@ then the strict ``‖p_j − p_i‖ < r`` of eq. 2 on the square root.
 the edge list (the numpy protocol matrix it replaced is the oracle in ``tests/oracles/negotiation_numpy.py``),
 :func:`line_of_sight_edges` and :func:`fill_observations` give the sectors, roles and observations,
 :func:`shepherding_on_observations` is the shepherding law read from the drones' observations and
-:func:`reward_terms_into` the reward terms (numpy versions: ``tests/oracles/policy_numpy.py``,
-``graph_numpy.py``, ``reward_numpy.py``).
+:func:`reward_terms_into` the reward terms, :func:`termination_flags` the terminations (numpy versions:
+``tests/oracles/policy_numpy.py``, ``graph_numpy.py``, ``reward_numpy.py``, ``termination_numpy.py``).
+
+:func:`swarm_control_step` is a whole control step of the batched core after the physics (metric graph,
+terminations, the survivors' graph, negotiation, line of sight, observations) in one call. Composed one
+Python call per stage (``SwarmCore._composed_control_step``) these kernels cost ~100 numpy calls a step,
+more than their arithmetic at n = 50; the fused kernel holds no formula of its own, only the same kernels
+in sequence, and the core's tests check that both give the same numbers bit for bit. It lives in this file
+because numba's cache is invalidated by its own file only: a kernel calling kernels of another module would
+keep their old machine code after an edit.
 """
 
 from __future__ import annotations
@@ -88,6 +96,48 @@ def dense_world_edges(
 
 
 @numba.njit(cache=True, nogil=True)
+def _planar_substeps(
+    ptr: np.ndarray, j: np.ndarray, c1: float, c2: np.ndarray, hear: np.ndarray, diag_p: np.ndarray,
+    diag_v: np.ndarray, forcing: np.ndarray, h: float, substeps: int, p_hat: np.ndarray, v_hat: np.ndarray,
+    a_hat: np.ndarray, new_a: np.ndarray,
+) -> None:
+    """:func:`negotiation_substeps` for ``d = 2``, the same sums in the same order, 2-3× faster: each robot's
+    ``(p̂, v̂, â)`` packed in one row (one cache line per neighbour read) and both axes summed in one pass."""
+    n = p_hat.shape[0]
+    tracking = forcing.shape[0] > 0
+    state = np.empty((n, 6))
+    for i in range(n):
+        for c in range(2):
+            state[i, c], state[i, 2 + c], state[i, 4 + c] = p_hat[i, c], v_hat[i, c], a_hat[i, c]
+    for k in range(substeps):
+        for i in range(n):
+            px = py = vx = vy = ax = ay = 0.0
+            for e in range(ptr[i], ptr[i + 1]):
+                q = j[e]
+                px += state[q, 0]
+                py += state[q, 1]
+                vx += state[q, 2]
+                vy += state[q, 3]
+                ax += state[q, 4]
+                ay += state[q, 5]
+            new_x = diag_p[i] * state[i, 0] + c1 * px + diag_v[i] * state[i, 2] + c2[i] * vx + hear[i] * ax
+            new_y = diag_p[i] * state[i, 1] + c1 * py + diag_v[i] * state[i, 3] + c2[i] * vy + hear[i] * ay
+            if tracking:
+                new_x += forcing[k, i, 0]
+                new_y += forcing[k, i, 1]
+            new_a[i, 0] = new_x
+            new_a[i, 1] = new_y
+        for i in range(n):
+            for c in range(2):
+                state[i, 4 + c] = new_a[i, c]
+                state[i, 2 + c] += h * new_a[i, c]
+                state[i, c] += h * state[i, 2 + c]
+    for i in range(n):
+        for c in range(2):
+            p_hat[i, c], v_hat[i, c], a_hat[i, c] = state[i, c], state[i, 2 + c], state[i, 4 + c]
+
+
+@numba.njit(cache=True, nogil=True)
 def negotiation_substeps(
     ptr: np.ndarray, j: np.ndarray, c1: float, c2: np.ndarray, hear: np.ndarray, diag_p: np.ndarray,
     diag_v: np.ndarray, forcing: np.ndarray, h: float, substeps: int, p_hat: np.ndarray, v_hat: np.ndarray,
@@ -112,6 +162,9 @@ def negotiation_substeps(
         new_a: ``(n, d)`` float64 work space.
     """
     n, d = p_hat.shape
+    if d == 2:  # the swarms' case
+        _planar_substeps(ptr, j, c1, c2, hear, diag_p, diag_v, forcing, h, substeps, p_hat, v_hat, a_hat, new_a)
+        return
     tracking = forcing.shape[0] > 0
     for k in range(substeps):
         for i in range(n):
@@ -132,6 +185,60 @@ def negotiation_substeps(
                 a_hat[i, c] = new_a[i, c]
                 v_hat[i, c] += h * new_a[i, c]
                 p_hat[i, c] += h * v_hat[i, c]
+
+
+@numba.njit(cache=True, nogil=True)
+def velocity_gains(degree: np.ndarray, c1: float, alpha1: float, out: np.ndarray) -> None:
+    """``out[i] = c2_i = α1 + c1 / (α1 γ_i)`` from ``(n,)`` int64 degrees γ_i; an isolated robot gets α1."""
+    for r in range(degree.size):
+        out[r] = alpha1 + c1 / (alpha1 * max(degree[r], 1)) if degree[r] > 0 else alpha1
+
+
+@numba.njit(cache=True, nogil=True)
+def negotiation_coefficients(
+    degree: np.ndarray, informed: np.ndarray, tracking: bool, c1: float, alpha1: float, c2: np.ndarray,
+    hear: np.ndarray, diag_p: np.ndarray, diag_v: np.ndarray,
+) -> None:
+    """The row coefficients of :func:`negotiation_substeps` (``NegotiationRows``) from the degrees, into the
+    ``(n,)`` outputs ``c2, hear, diag_p, diag_v``.
+
+    Args:
+        degree: ``(n,)`` int64 γ_i; informed: ``(n,)`` bool, robots that know the reference (read only when
+            ``tracking``); tracking: eqs. 8a/8b (True) or eq. 3 (False); c1, alpha1: protocol gains.
+    """
+    velocity_gains(degree, c1, alpha1, c2)
+    free = 0.0 if tracking else 1.0
+    for r in range(degree.size):
+        knows = tracking and informed[r]
+        gamma = float(degree[r])
+        links = gamma + (1.0 if knows else 0.0)
+        hear[r] = 1.0 / max(gamma, 1.0) if tracking and not knows and degree[r] > 0 else 0.0
+        diag_p[r] = -c1 * links
+        diag_v[r] = -c2[r] * links - free
+
+
+@numba.njit(cache=True, nogil=True)
+def reference_forcing_into(
+    c2: np.ndarray, informed: np.ndarray, c1: float, p_t: np.ndarray, v_t: np.ndarray, a_t: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Eq. 8a's reference part ``c1 p_t + c2_i v_t + a_t`` on informed robots (0 elsewhere), into ``out``.
+
+    Args:
+        c2: ``(n,)`` velocity gains; informed: ``(n,)`` bool.
+        p_t, v_t, a_t: ``(substeps, n, d)`` the reference at each sub-step per robot, or ``(substeps, 1, d)``
+            (one clock for all).
+        out: ``(substeps, n, d)`` float64, written.
+    """
+    substeps, n, d = out.shape
+    for k in range(substeps):
+        for r in range(n):
+            mask = 1.0 if informed[r] else 0.0
+            qp = r if p_t.shape[1] > 1 else 0
+            qv = r if v_t.shape[1] > 1 else 0
+            qa = r if a_t.shape[1] > 1 else 0
+            for c in range(d):
+                out[k, r, c] = mask * (c1 * p_t[k, qp, c] + a_t[k, qa, c]) + (mask * c2[r]) * v_t[k, qv, c]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -199,6 +306,48 @@ def shepherding_on_observations(
             uy *= scale
         out[i, 0] = ux
         out[i, 1] = uy
+
+
+@numba.njit(cache=True, nogil=True)
+def termination_flags(
+    i: np.ndarray, j: np.ndarray, distance: np.ndarray, positions: np.ndarray, altitude: np.ndarray,
+    crashed: np.ndarray, alive: np.ndarray, failing: np.ndarray, enabled: bool, collision_distance: float,
+    collision_squared: float, arena_squared: float, ceiling: float, crash: np.ndarray, collision: np.ndarray,
+    outside: np.ndarray, failure: np.ndarray,
+) -> None:
+    """Which live drones terminate now, by cause (``herdsim.envs.benchmark.tasks.terminations``), in place.
+
+    Args:
+        i, j, distance: the metric edges over the live drones (``(e,)`` nodes, ``(e,)`` planar length).
+        positions: ``(n, ≥2)`` horizontal positions; altitude: ``(n,)`` z (swarm units).
+        crashed: ``(n,)`` bool backend crash flags; alive: ``(n,)`` bool, alive before this step's
+            terminations; failing: ``(n,)`` bool drones whose failure time has come, or ``(0,)``: none.
+        enabled: False: only failures terminate.
+        collision_distance, collision_squared: d_c and d_c² (a pair nearer than d_c in 3-D collides);
+        arena_squared: R² of the arena disc; ceiling: highest altitude.
+        crash, collision, outside, failure: ``(n,)`` bool outputs, True only for live drones; a failing
+            drone has the cause failure only.
+    """
+    n = alive.size
+    for r in range(n):
+        failure[r] = failing.size > 0 and failing[r] and alive[r]
+        crash[r] = False
+        collision[r] = False
+        outside[r] = False
+    if not enabled:
+        return
+    for e in range(i.size):  # the planar distance is a lower bound of the 3-D one
+        if distance[e] < collision_distance:
+            dz = altitude[i[e]] - altitude[j[e]]
+            if distance[e] * distance[e] + dz * dz < collision_squared:
+                collision[i[e]] = True
+    for r in range(n):
+        own = alive[r] and not failure[r]
+        radial = positions[r, 0] * positions[r, 0] + positions[r, 1] * positions[r, 1]
+        leaves = not math.isfinite(radial) or radial > arena_squared or altitude[r] > ceiling
+        crash[r] = crashed[r] and own
+        collision[r] = collision[r] and own
+        outside[r] = leaves and own
 
 
 @numba.njit(cache=True, nogil=True)
@@ -310,24 +459,39 @@ def _approximate_bearing(dx: float, dy: float) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _sector_of_offset(dx: float, dy: float, heading: float, n_sectors: int, per_radian: float, margin: float) -> int:
-    """``_sector(atan2(dy, dx), heading, n_sectors)`` exactly, mostly without the atan2 (7 ns instead of 24).
+def edge_sectors_into(
+    i: np.ndarray, offset: np.ndarray, heading: np.ndarray, n_sectors: int, sector: np.ndarray,
+) -> None:
+    """``sector[e] = _sector(atan2(dy, dx), heading[i[e]], n_sectors)`` for every edge, exactly, mostly without
+    the atan2.
 
-    The approximate bearing decides wherever it is more than ``margin`` sectors (:data:`SECTOR_MARGIN` in
-    radians) from a sector edge (its error is far smaller, so both bearings fall in the same sector); nearer
-    an edge, on an axis, or for a coincident pair the exact bearing does. ``per_radian`` is ``n_sectors / 2π``.
+    A first loop, branch-free so that it vectorises, sectors each edge from the approximate bearing and marks
+    the edges within :data:`SECTOR_MARGIN` of a sector edge (the bearing's error is far smaller, so elsewhere
+    both bearings fall in the same sector), on an axis, or of a coincident pair; a second loop gives those
+    the exact ``atan2`` (2-6 % of the edges of a settled swarm).
+
+    Args:
+        i: ``(e,)`` receiving robot; offset: ``(e, ≥2)`` ``p_j − p_i``; heading: ``(n,)`` sector origins, rad.
+        n_sectors: m; sector: ``(e,)`` int64 output.
     """
-    relative = _approximate_bearing(dx, dy) - heading
-    if heading == 0.0:
-        relative += TWO_PI if relative < 0.0 else 0.0
-    else:
-        relative = relative % TWO_PI
-    scaled = relative * per_radian
-    below = int(scaled)
-    fraction = scaled - below
-    if (dx != 0.0) & (dy != 0.0) & (fraction > margin) & (fraction < 1.0 - margin):  # False for NaN
-        return min(below, n_sectors - 1)
-    return _sector(math.atan2(dy, dx), heading, n_sectors)
+    per_radian = n_sectors / TWO_PI
+    margin = SECTOR_MARGIN * per_radian
+    exact = np.empty(i.size, dtype=np.bool_)
+    for e in range(i.size):
+        dx, dy, turn = offset[e, 0], offset[e, 1], heading[i[e]]
+        relative = _approximate_bearing(dx, dy) - turn
+        if turn == 0.0:
+            relative += TWO_PI if relative < 0.0 else 0.0
+        else:
+            relative = relative % TWO_PI
+        scaled = relative * per_radian
+        below = int(scaled)
+        fraction = scaled - below
+        exact[e] = not ((dx != 0.0) & (dy != 0.0) & (fraction > margin) & (fraction < 1.0 - margin))  # NaN: exact
+        sector[e] = min(below, n_sectors - 1)
+    for e in range(i.size):
+        if exact[e]:
+            sector[e] = _sector(math.atan2(offset[e, 1], offset[e, 0]), heading[i[e]], n_sectors)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -347,10 +511,7 @@ def line_of_sight_edges(
         herding: ``(n,)`` bool, set True where a robot has fewer than m occupied sectors (ς_i).
         sector: ``(e,)`` int64, set to each edge's vision sector (as ``graph.sector_index`` of its bearing).
     """
-    per_radian = n_sectors / TWO_PI
-    margin = SECTOR_MARGIN * per_radian
-    for e in range(i.size):  # the sectors first: a loop of arithmetic without the data-dependent branches below
-        sector[e] = _sector_of_offset(offset[e, 0], offset[e, 1], heading[i[e]], n_sectors, per_radian, margin)
+    edge_sectors_into(i, offset, heading, n_sectors, sector)  # first: arithmetic without the branches below
     best = np.full(n * n_sectors, -1, dtype=np.int64)
     for e in range(i.size):
         k = i[e] * n_sectors + sector[e]
@@ -421,21 +582,126 @@ def fill_observations(
                 obs[r, c] = -limit
 
 
-GRAPH_KERNELS = (dense_world_edges, negotiation_substeps,
-                 shepherding_on_observations, line_of_sight_edges, fill_observations, reward_terms_into)
+@numba.njit(cache=True, nogil=True)
+def _edges_among(keep: np.ndarray, i: np.ndarray, j: np.ndarray, offset: np.ndarray, distance: np.ndarray):
+    """The edges ``(i, j, offset, distance)`` whose both ends are ``keep`` (order kept; new arrays)."""
+    count = 0
+    for e in range(i.size):
+        if keep[i[e]] and keep[j[e]]:
+            count += 1
+    index = np.empty(count, dtype=np.int64)
+    k = 0
+    for e in range(i.size):
+        if keep[i[e]] and keep[j[e]]:
+            index[k] = e
+            k += 1
+    return i[index], j[index], offset[index], distance[index]
+
+
+@numba.njit(cache=True, nogil=True)
+def swarm_control_step(
+    positions: np.ndarray, velocities: np.ndarray, altitude_error: np.ndarray, alive: np.ndarray,
+    crashed: np.ndarray, failing: np.ndarray, radius: float, terminate: bool, collision_distance: float,
+    collision_squared: float, arena_squared: float, ceiling: float, c1: float, alpha1: float,
+    informed: np.ndarray, tracking: bool, p_t: np.ndarray, v_t: np.ndarray, a_t: np.ndarray, h: float,
+    substeps: int, p_hat: np.ndarray, v_hat: np.ndarray, a_hat: np.ndarray, n_sectors: int,
+    sector_columns: np.ndarray, herding_column: int, limit: float, obs: np.ndarray,
+):
+    """One control step of ``B`` worlds of ``n`` drones after the physics, world-major nodes ``w * n + k``.
+
+    Args:
+        positions: ``(B, n, 3)`` float64 positions, swarm units (the graph is planar: x, y).
+        velocities: ``(B n, 3)``; altitude_error: ``(B n,)`` z − z_ref.
+        alive: ``(B n,)`` bool, drones alive at the start of the step (the ones that acted).
+        crashed: ``(B n,)`` bool backend crash flags; failing: ``(B n,)`` bool failures due now, or ``(0,)``.
+        radius: r_s (strict, eq. 2).
+        terminate, collision_distance, collision_squared, arena_squared, ceiling: the termination rules
+            (:func:`~herdsim.controllers.graph_kernels.termination_flags`).
+        c1, alpha1: negotiation gains; informed: ``(B n,)`` bool; tracking: eqs. 8a/8b instead of eq. 3.
+        p_t, v_t, a_t: ``(substeps, B n or 1, 2)`` the reference at each sub-step (tracking), else ``(0, 1, 2)``.
+        h, substeps: negotiation sub-step (s) and count.
+        p_hat, v_hat, a_hat: ``(B n, 2)`` estimates at the step's start (not modified).
+        n_sectors, sector_columns, herding_column, limit: the observation layout (``ObservationLayout``) and
+            its clip bound.
+        obs: ``(B n, obs_dim)`` float32, overwritten with the observations.
+
+    Returns:
+        ``(graph, los, herding, causes, centre)``: the survivors' metric graph ``(i, j, offset, distance)``;
+        its line-of-sight subset ``(i, j, offset, distance, sector)``; ``(B n,)`` bool roles ς of the
+        survivors; ``(crash, collision, outside, failure)`` ``(B n,)`` bool; the new ``(p̂, v̂, â)``.
+    """
+    worlds, n, _ = positions.shape
+    nodes = worlds * n
+    xy = np.empty((worlds, n, 2))
+    for w in range(worlds):
+        for k in range(n):
+            xy[w, k, 0] = positions[w, k, 0]
+            xy[w, k, 1] = positions[w, k, 1]
+    flat = xy.reshape(nodes, 2)
+    altitude = np.empty(nodes)
+    for r in range(nodes):
+        altitude[r] = positions[r // n, r % n, 2]
+    i, j, offset, distance = dense_world_edges(xy, alive.reshape(worlds, n), radius)
+
+    crash = np.empty(nodes, dtype=np.bool_)
+    collision = np.empty(nodes, dtype=np.bool_)
+    outside = np.empty(nodes, dtype=np.bool_)
+    failure = np.empty(nodes, dtype=np.bool_)
+    termination_flags(i, j, distance, flat, altitude, crashed, alive, failing, terminate, collision_distance,
+                      collision_squared, arena_squared, ceiling, crash, collision, outside, failure)
+    survivors = np.empty(nodes, dtype=np.bool_)
+    ended = False
+    for r in range(nodes):
+        survivors[r] = alive[r] and not (crash[r] or collision[r] or outside[r] or failure[r])
+        ended |= survivors[r] != alive[r]
+    if ended:  # the others negotiate on among themselves
+        i, j, offset, distance = _edges_among(survivors, i, j, offset, distance)
+
+    ptr = np.zeros(nodes + 1, dtype=np.int64)
+    for e in range(i.size):
+        ptr[i[e] + 1] += 1
+    degree = ptr[1:].copy()
+    for r in range(nodes):
+        ptr[r + 1] += ptr[r]
+    c2, hear, diag_p, diag_v = np.empty(nodes), np.empty(nodes), np.empty(nodes), np.empty(nodes)
+    negotiation_coefficients(degree, informed, tracking, c1, alpha1, c2, hear, diag_p, diag_v)
+    forcing = np.empty((substeps if tracking else 0, nodes, 2))
+    if tracking:
+        reference_forcing_into(c2, informed, c1, p_t, v_t, a_t, forcing)
+    p_new, v_new, a_new = p_hat.copy(), v_hat.copy(), a_hat.copy()
+    negotiation_substeps(ptr, j, c1, c2, hear, diag_p, diag_v, forcing, h, substeps, p_new, v_new, a_new,
+                         np.empty_like(a_new))
+
+    chosen = np.empty(i.size, dtype=np.bool_)
+    herding = np.empty(nodes, dtype=np.bool_)
+    sector = np.empty(i.size, dtype=np.int64)
+    line_of_sight_edges(i, offset, distance, np.zeros(nodes), nodes, n_sectors, chosen, herding, sector)
+    seen = np.flatnonzero(chosen)
+    los_i, los_j, los_offset, los_distance, los_sector = i[seen], j[seen], offset[seen], distance[seen], sector[seen]
+    for r in range(nodes):
+        herding[r] = herding[r] and survivors[r]
+    fill_observations(velocities, altitude_error, p_new, v_new, a_new, flat, herding, survivors, los_i, los_j,
+                      los_offset, los_sector, np.zeros((0, 2)), sector_columns, herding_column, limit, obs)
+    return ((i, j, offset, distance), (los_i, los_j, los_offset, los_distance, los_sector), herding,
+            (crash, collision, outside, failure), (p_new, v_new, a_new))
+
+
+GRAPH_KERNELS = (dense_world_edges, negotiation_substeps, negotiation_coefficients, reference_forcing_into,
+                 termination_flags, shepherding_on_observations, line_of_sight_edges, fill_observations,
+                 reward_terms_into, swarm_control_step)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
 def warm_up(say: Callable[[str], None] | None = None) -> float:
-    """Compile (or load from numba's cache) the swarm-step kernels with one-robot calls; return seconds.
+    """Compile (or load from numba's cache) every swarm-step kernel with one-robot calls; return seconds.
 
-    ``say`` gets one line before a compilation from scratch (a cold cache: about 5 s on 2 cores), none when
+    ``say`` gets one line before a compilation from scratch (a cold cache: about 10 s on 2 cores), none when
     the machine code is loaded from the cache.
     """
     start = time.perf_counter()
     if say is not None and not all(kernel.signatures or cached_on_disk(kernel) for kernel in GRAPH_KERNELS):
-        say("compiling the swarm kernels: graph, negotiation, observations, law (numba, first run only; "
-            "cached afterwards) ...")
+        say("compiling the swarm kernels: graph, terminations, negotiation, observations, law (numba, first run "
+            "only; cached afterwards) ...")
     dense_world_edges(np.zeros((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0)
     one = np.zeros(1, dtype=np.int64)
     rows, x = np.zeros(1), np.zeros((1, 2))
@@ -451,4 +717,13 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                       np.ones(5), np.zeros((9, 1, 1)))
     fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, one, np.zeros((0, 2)),
                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
+    negotiation_coefficients(one, flags, True, 1.0, 1.0, rows.copy(), rows.copy(), rows.copy(), rows.copy())
+    reference_forcing_into(rows, flags, 1.0, np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2)),
+                           np.zeros((1, 1, 2)))
+    termination_flags(one[:0], one[:0], rows[:0], x, rows, flags, flags, flags[:0], True, 0.5, 0.25, 1.0, 1.0,
+                      flags.copy(), flags.copy(), flags.copy(), flags.copy())
+    none, reference = flags[:0], np.zeros((0, 1, 2))
+    swarm_control_step(np.zeros((1, 1, 3)), np.zeros((1, 3)), rows, flags, ~flags, none, 1.0, True, 0.5, 0.25, 1.0,
+                       1.0, 1.0, 1.0, ~flags, False, reference, reference, reference, 0.1, 1, x, x.copy(), x.copy(), 3,
+                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     return time.perf_counter() - start

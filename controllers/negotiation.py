@@ -16,7 +16,12 @@ import numpy as np
 
 from herdsim.controllers.base import Reference, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
-from herdsim.controllers.graph_kernels import negotiation_substeps
+from herdsim.controllers.graph_kernels import (
+    negotiation_coefficients,
+    negotiation_substeps,
+    reference_forcing_into,
+    velocity_gains,
+)
 
 MAX_SUBSTEPS = 10_000
 """Most negotiation sub-steps per control step (a sub-step is one pass over the swarm's edges)."""
@@ -72,8 +77,10 @@ class VirtualCentre:
 
 def velocity_gain(degree: np.ndarray, params: NegotiationParams) -> np.ndarray:
     """``(n,)`` c2_i = α1 + c1 / (α1 γ_i); an isolated robot (γ_i = 0) gets α1 (its sum is empty anyway)."""
-    safe = np.maximum(degree, 1)
-    return np.where(degree > 0, params.alpha1 + params.c1 / (params.alpha1 * safe), params.alpha1)
+    degree = np.ascontiguousarray(degree, dtype=np.int64)
+    out = np.empty(degree.shape)
+    velocity_gains(degree.reshape(-1), float(params.c1), float(params.alpha1), out.reshape(-1))
+    return out
 
 
 def stable_substeps(n: int, dt: float, params: NegotiationParams, safety: float = 0.7) -> int:
@@ -158,29 +165,24 @@ def negotiation_rows(
         informed: ``(n,)`` bool, robots that know the reference (tracking only).
         tracking: eqs. 8a/8b (True) or eq. 3 (False).
     """
-    degree = graph.degree
-    gamma = degree.astype(float)
-    c2 = velocity_gain(degree, params)
-    informed = np.zeros(graph.n, bool) if informed is None or not tracking else np.asarray(informed, bool)
-    hears = tracking & ~informed & (degree > 0)
-    ptr = np.zeros(graph.n + 1, dtype=np.int64)
-    np.cumsum(degree, out=ptr[1:])
-    return NegotiationRows(
-        ptr=ptr, c2=c2, hear=np.where(hears, 1.0 / np.maximum(gamma, 1.0), 0.0),
-        diag_p=-params.c1 * (gamma + informed), diag_v=-c2 * (gamma + informed) - (0.0 if tracking else 1.0),
-    )
+    n = graph.n
+    c2, hear, diag_p, diag_v = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    knows = np.zeros(n, dtype=bool) if informed is None else np.ascontiguousarray(informed, dtype=bool)
+    negotiation_coefficients(graph.degree, knows, bool(tracking), float(params.c1), float(params.alpha1), c2, hear,
+                             diag_p, diag_v)
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(graph.degree, out=ptr[1:])
+    return NegotiationRows(ptr=ptr, c2=c2, hear=hear, diag_p=diag_p, diag_v=diag_v)
 
 
-def reference_forcing(
-    c2: np.ndarray, informed: np.ndarray, params: NegotiationParams, reference: tuple[np.ndarray, ...]
-) -> np.ndarray:
-    """``(..., n, d)`` the reference part of eq. 8a, c1 p_t + c2_i v_t + a_t on informed robots (0 elsewhere).
-
-    ``reference`` holds ``p_t, v_t, a_t`` as ``(d,)`` arrays, or ``(..., 1, d)`` for several instants at once.
-    """
-    p_t, v_t, a_t = reference
-    mask = informed[:, None].astype(float)
-    return mask * (params.c1 * p_t + a_t) + (mask * c2[:, None]) * v_t
+def reference_samples(reference: Reference, t: float | np.ndarray, dt: float, substeps: int
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(p_t, v_t, a_t)`` at the start of each of ``substeps`` sub-steps of the control step ``[t, t + dt)``:
+    ``(substeps, 1, d)`` for a scalar ``t``, ``(substeps, n, d)`` for ``(n,)`` per-robot clocks."""
+    offsets = (dt / substeps) * np.arange(substeps)
+    times = offsets + t if np.ndim(t) == 0 else offsets[:, None] + np.asarray(t)[None, :]
+    return tuple(np.ascontiguousarray(x if x.ndim == 3 else x[:, None, :], dtype=float)
+                 for x in sample_reference(reference, times))
 
 
 class Negotiator:
@@ -261,13 +263,10 @@ class Negotiator:
         h = dt / params.substeps
         c = self.centre
         d = c.p_hat.shape[1]
-        forcing = np.zeros((0, graph.n, d))
-        if tracking:  # eq. 8a's reference terms of every sub-step, sampled at once: (substeps, n, d)
-            offsets = h * np.arange(params.substeps)
-            times = offsets + t if np.ndim(t) == 0 else offsets[:, None] + np.asarray(t)[None, :]
-            samples = sample_reference(self.reference, times)
-            forcing = np.ascontiguousarray(reference_forcing(
-                rows.c2, self.informed, params, tuple(x if x.ndim == 3 else x[:, None, :] for x in samples)))
+        forcing = np.zeros((params.substeps if tracking else 0, graph.n, d))
+        if tracking:  # eq. 8a's reference terms of every sub-step, sampled at once
+            reference_forcing_into(rows.c2, np.ascontiguousarray(self.informed), float(params.c1),
+                                   *reference_samples(self.reference, t, dt, params.substeps), forcing)
         p_hat, v_hat, a_hat = (np.array(x, dtype=float, order="C") for x in (c.p_hat, c.v_hat, c.a_hat))
         negotiation_substeps(rows.ptr, graph.j, float(params.c1), rows.c2, rows.hear, rows.diag_p, rows.diag_v,
                              forcing, h, params.substeps, p_hat, v_hat, a_hat, np.empty_like(a_hat))

@@ -47,7 +47,8 @@ from herdsim.controllers import graph_kernels
 from herdsim.controllers.base import SwarmState
 from herdsim.controllers.comms import LossyNegotiator
 from herdsim.controllers.graph import DENSE_MAX, NeighbourGraph, line_of_sight, world_metric_graph
-from herdsim.controllers.negotiation import Negotiator, VirtualCentre
+from herdsim.controllers.graph_kernels import swarm_control_step
+from herdsim.controllers.negotiation import Negotiator, VirtualCentre, reference_samples
 from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
 from herdsim.controllers.policies import SwarmView
 from herdsim.controllers.sensing import SensingModel
@@ -59,6 +60,7 @@ from herdsim.envs.benchmark.tasks import (
     Episodes,
     StepContext,
     reward_terms,
+    termination_limits,
     terminations,
 )
 from herdsim.envs.io import progress_line
@@ -66,6 +68,10 @@ from herdsim.envs.swarm_env import STATE_PER_DRONE, TIME_LIMIT, SwarmEnvConfig
 
 MAX_WORLDS = 4096
 """Most worlds one core steps (memory grows with n_worlds · n)."""
+NO_REFERENCE = np.zeros((0, 1, 2))
+"""The reference samples of free swarming (none) for the compiled step."""
+NO_FAILURE = np.zeros(0, dtype=bool)
+"""The failures due of a configuration without failures (none) for the compiled step."""
 
 
 def make_backend(config: SwarmEnvConfig, n_worlds: int = 1) -> Backend:
@@ -194,7 +200,12 @@ class SwarmCore:
         self.config = config
         self.n_worlds, self.n = int(n_worlds), config.n_drones
         self.dt = config.control_dt
-        if self.n <= DENSE_MAX:
+        self.fused_step = self.n <= DENSE_MAX
+        """Run each control step's swarm layer in one compiled call (:meth:`_fused_control_step`; swarms of up to
+        ``graph.DENSE_MAX`` drones with exact sensing and the ideal radio). False: one kernel call per stage
+        (:meth:`_composed_control_step`, what larger swarms, sensing models and the lossy radio use), the same
+        numbers; for comparing the two."""
+        if self.fused_step:
             graph_kernels.warm_up(progress_line)  # first run: compiles, and says so on stderr; then loads the cache
         self.task = config.task_object
         self.max_steps = max(1, round(config.episode_length * config.control_rate_hz))
@@ -430,20 +441,12 @@ class SwarmCore:
             self.time = self.steps * self.dt + self.dt  # as a one-world step computes it, bit for bit
         self.steps += 1
         self._read_state()
-        xy = self._positions[:, :2]
         acted = self._alive.copy()
-        graph = world_metric_graph(self.positions[..., :2], acted.reshape(b, n), c.sensing_range)
         failing = acted & (self._fail_time <= np.repeat(self.time, n) + 1e-9) if c.failures is not None else None
-        causes = terminations(xy, self._positions[:, 2], self.backend.crashed(), acted, graph, c.termination,
-                              failing)
-        terminated = np.logical_or.reduce([causes[cause] for cause in TERMINATION_CAUSES])
-        if terminated.any():
-            self._alive &= ~terminated
-            self._failed |= causes["failure"]
-            self.backend.freeze(terminated)  # point mass: at rest; MuJoCo: motors cut, the drone falls
-            graph = without(graph, self._alive)  # the others negotiate on among themselves
         altitude_error = self._altitude_error()
-        obs = self._observe(graph, altitude_error)
+        compiled = self.fused_step and self.sensing is None and type(self.negotiator) is Negotiator
+        graph, causes, terminated, obs = (self._fused_control_step if compiled else self._composed_control_step)(
+            acted, failing, altitude_error)
         alive = self.alive.copy()  # the step's own: the scoring below may run after later steps
         shape = (b, n)
         target = self.task.target(self.time, self.episodes, self.positions[..., :2], alive)
@@ -467,6 +470,55 @@ class SwarmCore:
         return StepResult(obs, acted.reshape(shape), terminated.reshape(shape),
                           {k: v.reshape(shape) for k, v in causes.items()}, truncated, over, info,
                           score=lambda: reward_terms(ctx, c.rewards, c.sensing_range))
+
+    def _composed_control_step(self, acted: np.ndarray, failing: np.ndarray | None, altitude_error: np.ndarray
+                               ) -> tuple[NeighbourGraph, dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """The control step after the physics, one kernel call per stage: the metric graph of the drones that
+        ``acted`` ((B n,) bool), the terminations (``failing``: failures due now, or None), the survivors' graph,
+        then :meth:`_observe`. Returns ``(graph, causes, terminated, obs (B, n, obs_dim))``."""
+        c, b, n = self.config, self.n_worlds, self.n
+        graph = world_metric_graph(self.positions[..., :2], acted.reshape(b, n), c.sensing_range)
+        causes = terminations(self._positions[:, :2], self._positions[:, 2], self.backend.crashed(), acted, graph,
+                              c.termination, failing)
+        terminated = self._terminate(causes)
+        if terminated.any():
+            graph = without(graph, self._alive)  # the others negotiate on among themselves
+        return graph, causes, terminated, self._observe(graph, altitude_error)
+
+    def _fused_control_step(self, acted: np.ndarray, failing: np.ndarray | None, altitude_error: np.ndarray
+                            ) -> tuple[NeighbourGraph, dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """:meth:`_composed_control_step` in one compiled call (:func:`~herdsim.controllers.graph_kernels.
+        swarm_control_step`: the same kernels, the same numbers), for exact sensing and the ideal radio."""
+        c, b, n, negotiator = self.config, self.n_worlds, self.n, self.negotiator
+        params, centre, tracking = negotiator.params, negotiator.centre, negotiator.reference is not None
+        if tracking:
+            samples = reference_samples(negotiator.reference, np.repeat(self.time, n), self.dt, params.substeps)
+            informed = np.ascontiguousarray(negotiator.informed, dtype=bool)
+        else:
+            samples, informed = (NO_REFERENCE,) * 3, np.zeros(b * n, dtype=bool)
+        obs = np.empty((b * n, self.layout.size), dtype=np.float32)
+        rows = np.ascontiguousarray
+        graph, los, herding, flags, estimates = swarm_control_step(
+            rows(self.positions), rows(self._velocities), altitude_error, acted,
+            rows(self.backend.crashed(), dtype=bool), NO_FAILURE if failing is None else failing,
+            float(c.sensing_range), bool(c.termination.enabled),
+            *termination_limits(c.termination), float(params.c1), float(params.alpha1), informed, tracking, *samples,
+            self.dt / params.substeps, params.substeps, rows(centre.p_hat), rows(centre.v_hat), rows(centre.a_hat),
+            self.layout.n_sectors, self.layout.sector_columns, self.layout.slices["herding"].start, OBS_LIMIT, obs)
+        causes = dict(zip(TERMINATION_CAUSES, flags, strict=True))
+        terminated = self._terminate(causes)
+        negotiator.centre = VirtualCentre(*estimates)
+        self._los, self._herding = NeighbourGraph(b * n, *los), herding
+        return NeighbourGraph(b * n, *graph), causes, terminated, obs.reshape(b, n, -1)
+
+    def _terminate(self, causes: dict[str, np.ndarray]) -> np.ndarray:
+        """Take the drones of ``causes`` out of the episode; returns ``(B n,)`` bool, those terminated now."""
+        terminated = np.logical_or.reduce([causes[cause] for cause in TERMINATION_CAUSES])
+        if terminated.any():
+            self._alive &= ~terminated
+            self._failed |= causes["failure"]
+            self.backend.freeze(terminated)  # point mass: at rest; MuJoCo: motors cut, the drone falls
+        return terminated
 
     def _checked_actions(self, actions: object) -> np.ndarray:
         """``(n_worlds · n, act_dim)`` float copy of ``actions``; ``ValueError`` naming the problem."""

@@ -62,6 +62,57 @@ def test_batch_equals_worlds_one_at_a_time(task):
     assert lost >= 5, "the episodes must be hard enough that drones leave"
 
 
+def run_core(core: SwarmCore, seeds: list[int], steps: int, fused: bool) -> list[tuple]:
+    """Every array a step gives (observations, rewards, causes, estimates, roles, graphs) over ``steps`` steps of
+    random actions, resetting ended worlds from new seeds, with the step fused or one kernel call per stage."""
+    core.fused_step = fused
+    obs, _ = core.reset([np.random.default_rng(s) for s in seeds])
+    actor, frames = np.random.default_rng(seeds[0] + 7), [(obs,)]
+    for t in range(steps):
+        result = core.step(random_actions(actor, (len(seeds), core.n, core.act_dim)))
+        c, los, graph = core.negotiator.centre, core.los, core.context.graph
+        frames.append((result.obs, result.reward, result.acted, *result.causes.values(), c.p_hat, c.v_hat, c.a_hat,
+                       core.herding.copy(), los.i, los.j, los.offset, los.distance, los.sector, graph.i, graph.j,
+                       graph.offset, graph.distance))
+        ended = np.flatnonzero(result.ended)
+        if ended.size:
+            frames.append(core.reset_worlds(ended, [np.random.default_rng(10_000 + t * len(seeds) + w)
+                                                    for w in ended])[:1])
+    return frames
+
+
+@settings(max_examples=30, deadline=None)
+@given(worlds=st.integers(1, 4), n=st.integers(2, 64), seed=st.integers(0, 2**31 - 1),
+       task=st.sampled_from(["aggregate", "track", "mission"]), failures=st.booleans(),
+       collision=st.sampled_from([0.5, 3.0]))
+def test_the_fused_control_step_equals_the_kernels_called_one_by_one(worlds, n, seed, task, failures, collision):
+    """The one compiled call of a control step gives the very numbers of the composed kernels: random actions
+    (drones collide and leave, worlds reset), failures, tracking with informed drones, the mission's phases."""
+    from herdsim.envs.benchmark.tasks import TerminationParams
+
+    config = SwarmEnvConfig(n_drones=n, task=task, episode_seconds=0.6, termination=TerminationParams(collision),
+                            failures=RandomFailures(0.25, 0.3) if failures else None)
+    seeds = [seed + w for w in range(worlds)]
+    core = SwarmCore(config, n_worlds=worlds)
+    fused, composed = run_core(core, seeds, 45, True), run_core(core, seeds, 45, False)
+    for step, (a, b) in enumerate(zip(fused, composed, strict=True)):
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {step}, field {k}")
+
+
+def test_the_fused_control_step_is_exercised_by_terminations_and_resets():
+    """The property above is not vacuous: at these settings drones do collide, fail and leave, and worlds reset."""
+    from herdsim.envs.benchmark.tasks import TerminationParams
+
+    config = SwarmEnvConfig(n_drones=20, episode_seconds=0.6, termination=TerminationParams(3.0),
+                            failures=RandomFailures(0.25, 0.3))
+    frames = run_core(SwarmCore(config, n_worlds=3), [0, 1, 2], 45, True)
+    steps = [f for f in frames if len(f) > 1]  # (obs, reward, acted, crash, collision, out, failure, …)
+    collided, failed = sum(int(f[4].sum()) for f in steps), sum(int(f[6].sum()) for f in steps)
+    assert len(frames) - len(steps) >= 2, "worlds must reset inside the run"
+    assert collided >= 5 and failed >= 5
+
+
 @settings(max_examples=25, deadline=None)
 @given(worlds=st.integers(1, 5), n=st.integers(2, 80), seed=st.integers(0, 2**31 - 1),
        spread=st.floats(2.0, 40.0))

@@ -8,6 +8,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from herdsim.controllers.policies import ShepherdingPolicy
@@ -249,6 +251,36 @@ def test_termination_causes_are_exclusive_for_failures():
     causes = terminations(xy, np.zeros(3), np.zeros(3, bool), alive, graph, TerminationParams(), failing)
     assert causes["failure"].tolist() == [True, False, False]
     assert causes["collision"].tolist() == [False, True, False]  # its partner still collided
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.sampled_from([1, 2, 9, 50, 300]),
+       spread=st.sampled_from([1.0, 30.0, 250.0]), collision=st.sampled_from([0.0, 0.5, 3.0]),
+       enabled=st.booleans(), failures=st.booleans(), broken=st.booleans())
+def test_termination_kernel_equals_the_numpy_oracle(seed, n, spread, collision, enabled, failures, broken):
+    """Random swarms (dead drones, coincident pairs, drones outside the arena or above the ceiling, NaN states)."""
+    from oracles.termination_numpy import terminations as oracle
+
+    from herdsim.controllers.graph import metric_graph
+    from herdsim.envs.benchmark.tasks import terminations
+
+    rng = np.random.default_rng(seed)
+    xy, z = rng.uniform(-spread, spread, (n, 2)), rng.uniform(0.0, 120.0, n)
+    if n >= 2:
+        xy[1], z[1] = xy[0], z[0]
+    if broken:
+        xy[rng.random(n) < 0.1] = np.nan
+    alive, crashed = rng.random(n) < 0.8, rng.random(n) < 0.1
+    graph = metric_graph(np.where(np.isnan(xy), 1e9, xy), 8.4)
+    keep = alive[graph.i] & alive[graph.j]
+    graph = graph.subset(np.flatnonzero(keep))
+    failing = rng.random(n) < 0.2 if failures else None
+    params = TerminationParams(collision_distance=collision, enabled=enabled)
+    got = terminations(xy, z, crashed, alive, graph, params, failing)
+    want = oracle(xy, z, crashed, alive, graph, params, failing)
+    assert list(got) == list(want) == list(TERMINATION_CAUSES)
+    for cause in TERMINATION_CAUSES:
+        np.testing.assert_array_equal(got[cause], want[cause], err_msg=cause)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -111,16 +111,12 @@ def test_observation_kernel_equals_the_numpy_builder(seed, n, m, alive, measured
 
 
 @numba.njit
-def _sectors(dx: np.ndarray, dy: np.ndarray, heading: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """(fast, exact) sector of each offset: the kernels' approximate-bearing path and ``_sector(atan2)``."""
-    fast = np.empty(dx.size, dtype=np.int64)
+def _atan2_sectors(dx: np.ndarray, dy: np.ndarray, heading: np.ndarray, m: int) -> np.ndarray:
+    """The sector of each offset from its exact bearing, ``_sector(atan2)``."""
     exact = np.empty(dx.size, dtype=np.int64)
-    per_radian = m / graph_kernels.TWO_PI
     for k in range(dx.size):
-        fast[k] = graph_kernels._sector_of_offset(dx[k], dy[k], heading[k], m, per_radian,
-                                                  graph_kernels.SECTOR_MARGIN * per_radian)
         exact[k] = graph_kernels._sector(math.atan2(dy[k], dx[k]), heading[k], m)
-    return fast, exact
+    return exact
 
 
 @settings(max_examples=40, deadline=None)
@@ -137,8 +133,9 @@ def test_sectors_from_offsets_equal_the_atan2_sectors(seed, m, heading, scale):
     dx = np.concatenate([length * np.cos(angle), grid[:, 0], [0.0, -0.0, 0.0, 1.0, -1.0]])
     dy = np.concatenate([length * np.sin(angle), grid[:, 1], [0.0, 0.0, -0.0, -0.0, -0.0]])
     turn = np.zeros(dx.size) if heading == "zero" else rng.uniform(-4.0, 4.0, dx.size)
-    fast, exact = _sectors(dx, dy, turn, m)
-    np.testing.assert_array_equal(fast, exact)
+    fast = np.empty(dx.size, dtype=np.int64)
+    graph_kernels.edge_sectors_into(np.arange(dx.size), np.column_stack([dx, dy]), turn, m, fast)
+    np.testing.assert_array_equal(fast, _atan2_sectors(dx, dy, turn, m))
     assert np.all((fast >= 0) & (fast < m))
 
 

@@ -131,7 +131,7 @@ def test_reference_without_informed_robot_is_rejected():
 def test_operator_equals_the_equations(rng, tracking):
     """The oracle's operator K equals eqs. 3 / 8a / 8b term by term (so the compiled sub-steps, checked
     against K in test_negotiation_kernel.py, follow the paper's equations)."""
-    from herdsim.controllers.negotiation import reference_forcing
+    from oracles.negotiation_numpy import reference_forcing
 
     p = jittered_lattice(rng, rings=2)
     p[0] += 100.0  # an isolated robot: γ = 0

@@ -118,3 +118,22 @@ def test_kernel_is_permutation_equivariant(seed, n, tracking):
     plain, permuted = run(np.arange(n)), run(perm)
     for name in ("p_hat", "v_hat", "a_hat"):
         np.testing.assert_allclose(getattr(permuted, name), getattr(plain, name)[perm], rtol=0, atol=1e-10)
+
+
+def test_three_dimensional_estimates_take_the_general_kernel_and_equal_the_oracle(rng):
+    """Swarms negotiate in the plane (a faster packed loop); estimates of any other width take the general loop."""
+    p = rng.uniform(-12.0, 12.0, size=(30, 3))
+    centre = VirtualCentre(p + rng.normal(size=p.shape), rng.normal(size=p.shape), rng.normal(size=p.shape))
+    got, want = _both(centre, metric_graph(p, R_S), NegotiationParams(), 0.0, 0.02)
+    _assert_close(got, want)
+
+
+@settings(max_examples=30, deadline=None)
+@given(degree=st.lists(st.integers(0, 5000), min_size=1, max_size=50), c1=st.floats(1e-3, 1e3),
+       alpha1=st.floats(1e-3, 1e3))
+def test_velocity_gains_equal_the_numpy_formula(degree, c1, alpha1):
+    from herdsim.controllers.negotiation import velocity_gain
+
+    params = NegotiationParams(c1=c1, alpha1=alpha1)
+    np.testing.assert_array_equal(velocity_gain(np.array(degree), params), oracle.velocity_gain(np.array(degree),
+                                                                                                  params))

@@ -52,7 +52,7 @@ import numpy as np
 
 from herdsim.controllers.base import Reference, ReferenceSample, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
-from herdsim.controllers.graph_kernels import reward_terms_into
+from herdsim.controllers.graph_kernels import reward_terms_into, termination_flags
 from herdsim.envs.benchmark.scenarios import (
     INFORMED_FRACTION,
     SCENARIOS,
@@ -320,21 +320,20 @@ def terminations(
         cause ``"failure"`` only (a drone it collides with still terminates by ``"collision"``). With
         ``params.enabled`` False only failures terminate.
     """
-    if not params.enabled:
-        none = np.zeros(graph.n, dtype=bool)
-        failure = none.copy() if failed is None else failed & alive
-        return {"crash": none, "collision": none.copy(), "out_of_arena": none.copy(), "failure": failure}
-    close = graph.distance < params.collision_distance  # planar distance: a lower bound of the 3-D one
-    i, j = graph.i[close], graph.j[close]
-    dz = altitude[i] - altitude[j]
-    hit = graph.distance[close] ** 2 + dz * dz < params.collision_distance**2
-    collided = np.zeros(graph.n, dtype=bool)
-    collided[i[hit]] = True
-    radial = np.einsum("nd,nd->n", positions, positions)
-    outside = ~np.isfinite(radial) | (radial > params.arena_radius**2) | (altitude > params.ceiling)
-    failure = np.zeros(graph.n, dtype=bool) if failed is None else failed & alive
-    own = alive & ~failure
-    return {"crash": crashed & own, "collision": collided & own, "out_of_arena": outside & own, "failure": failure}
+    n = graph.n
+    crash, collision, outside, failure = (np.empty(n, dtype=bool) for _ in range(4))
+    rows = np.ascontiguousarray
+    termination_flags(graph.i, graph.j, rows(graph.distance), rows(positions, dtype=float), rows(altitude, dtype=float),
+                      rows(crashed, dtype=bool), rows(alive, dtype=bool),
+                      np.zeros(0, dtype=bool) if failed is None else rows(failed, dtype=bool),
+                      bool(params.enabled), *termination_limits(params), crash, collision, outside, failure)
+    return {"crash": crash, "collision": collision, "out_of_arena": outside, "failure": failure}
+
+
+def termination_limits(params: TerminationParams) -> tuple[float, float, float, float]:
+    """``(d_c, d_c², R², ceiling)`` of :func:`~herdsim.controllers.graph_kernels.termination_flags`."""
+    return (float(params.collision_distance), float(params.collision_distance) ** 2, float(params.arena_radius) ** 2,
+            float(params.ceiling))
 
 
 @dataclass(frozen=True)

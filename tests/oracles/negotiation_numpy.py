@@ -11,7 +11,23 @@ from scipy.sparse import csr_matrix
 
 from herdsim.controllers.base import sample_reference
 from herdsim.controllers.graph import NeighbourGraph
-from herdsim.controllers.negotiation import NegotiationParams, VirtualCentre, reference_forcing, velocity_gain
+from herdsim.controllers.negotiation import NegotiationParams, VirtualCentre
+
+
+def velocity_gain(degree: np.ndarray, params: NegotiationParams) -> np.ndarray:
+    """``(n,)`` c2_i = α1 + c1 / (α1 γ_i); α1 where γ_i = 0 (the numpy form of ``graph_kernels.velocity_gains``)."""
+    safe = np.maximum(degree, 1)
+    return np.where(degree > 0, params.alpha1 + params.c1 / (params.alpha1 * safe), params.alpha1)
+
+
+def reference_forcing(
+    c2: np.ndarray, informed: np.ndarray, params: NegotiationParams, reference: tuple[np.ndarray, ...]
+) -> np.ndarray:
+    """``(..., n, d)`` eq. 8a's reference part c1 p_t + c2_i v_t + a_t on informed robots (0 elsewhere); the numpy
+    form of ``graph_kernels.reference_forcing_into``. ``reference``: ``(d,)`` arrays or ``(..., 1, d)``."""
+    p_t, v_t, a_t = reference
+    mask = informed[:, None].astype(float)
+    return mask * (params.c1 * p_t + a_t) + (mask * c2[:, None]) * v_t
 
 
 def adjacency_matrix(graph: NeighbourGraph) -> csr_matrix:
