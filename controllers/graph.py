@@ -1,9 +1,9 @@
 """Neighbour graphs: the metric graph within r_s and the line-of-sight subset (SPEC §1, §3).
 
 Every graph is an edge list of *directed* pairs ``(i, j)``, both directions present, sorted by ``i``
-so that per-robot sums are ``np.bincount`` reductions. Large swarms find the metric pairs with a
-``scipy.spatial.cKDTree``, so a graph costs O(n·k) for k neighbours; small ones (n ≤ ``DENSE_MAX``) from
-the dense distance table, which is faster there.
+so that per-robot sums are ``np.bincount`` reductions. The metric pairs come from one compiled call: the
+dense distance table for worlds of up to ``graph_kernels.DENSE_MAX`` robots, a grid of cells of side r_s
+above (O(n·k) for k neighbours).
 """
 
 from __future__ import annotations
@@ -12,9 +12,8 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from herdsim.controllers.graph_kernels import dense_world_edges, line_of_sight_edges
+from herdsim.controllers.graph_kernels import line_of_sight_edges, world_edges
 
 TWO_PI = 2.0 * np.pi
 
@@ -87,12 +86,6 @@ def segment_sum(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return np.stack([np.bincount(index, weights=values[:, c], minlength=n) for c in range(values.shape[1])], 1)
 
 
-DENSE_MAX = 64
-"""Swarms up to this size find their metric pairs from the dense ``n × n`` distance table (the compiled
-:func:`~herdsim.controllers.graph_kernels.dense_world_edges`), which is faster than building a tree there;
-larger ones use a ``cKDTree`` (O(n·k)). Both give the same edges in the same order."""
-
-
 def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
     """Metric neighbours ``N_i = {j ≠ i : ‖p_i − p_j‖ < radius}`` (eq. 2).
 
@@ -103,29 +96,9 @@ def metric_graph(positions: np.ndarray, radius: float) -> NeighbourGraph:
     Returns:
         The symmetric graph as a directed edge list sorted by receiving robot, then by neighbour.
     """
-    positions = np.asarray(positions, dtype=float)
+    positions = np.ascontiguousarray(positions, dtype=float)
     n = positions.shape[0]
-    if n <= DENSE_MAX:
-        world = np.ascontiguousarray(positions)[None]
-        return NeighbourGraph(n, *dense_world_edges(world, np.ones((1, n), dtype=bool), float(radius)))
-    i, j = _candidate_pairs(positions, radius)
-    offset = np.take(positions, j, axis=0) - np.take(positions, i, axis=0)
-    distance = np.sqrt(np.einsum("ed,ed->e", offset, offset))
-    if distance.size and distance.max() >= radius:  # candidates are inclusive (≤ r); eq. 2 is strict
-        keep = distance < radius
-        i, j, offset, distance = i[keep], j[keep], offset[keep], distance[keep]
-    return NeighbourGraph(n, i, j, offset, distance)
-
-
-def _candidate_pairs(positions: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(i, j)`` int64 directed pairs of a large swarm with ``‖p_j − p_i‖ ≤ radius`` (a superset of eq. 2's
-    strict neighbours), ``i ≠ j``, sorted by ``i`` then ``j``, from a ``cKDTree``."""
-    n = positions.shape[0]
-    pairs = cKDTree(positions).query_pairs(radius, output_type="ndarray").reshape(-1, 2).astype(np.int64)
-    i = np.concatenate((pairs[:, 0], pairs[:, 1]))
-    j = np.concatenate((pairs[:, 1], pairs[:, 0]))
-    order = np.argsort(i * n + j)
-    return i[order], j[order]
+    return NeighbourGraph(n, *world_edges(positions[None], np.ones((1, n), dtype=bool), float(radius)))
 
 
 def world_metric_graph(positions: np.ndarray, alive: np.ndarray, radius: float) -> NeighbourGraph:
@@ -134,7 +107,8 @@ def world_metric_graph(positions: np.ndarray, alive: np.ndarray, radius: float) 
     Node ``w * n + k`` is robot k of world w; an edge never joins two worlds, and dead robots have none.
     Each world's block holds exactly the edges, offsets and order that :func:`metric_graph` gives for the
     live robots of that world alone, so a batch of worlds and the same worlds one at a time agree bit for
-    bit.
+    bit. One compiled call for all worlds (:func:`~herdsim.controllers.graph_kernels.world_edges`: the dense
+    distance table up to :data:`~herdsim.controllers.graph_kernels.DENSE_MAX` robots per world, a grid of cells above).
 
     Args:
         positions: ``(n_worlds, n, d)`` positions, metres.
@@ -144,25 +118,9 @@ def world_metric_graph(positions: np.ndarray, alive: np.ndarray, radius: float) 
     Returns:
         The graph over ``n_worlds * n`` nodes, edges sorted by receiving node then neighbour.
     """
-    positions = np.asarray(positions, dtype=float)
-    worlds, n, _ = positions.shape
-    if n > DENSE_MAX:  # a tree per world: O(n·k) each
-        parts = []
-        for w in range(worlds):
-            live = np.flatnonzero(alive[w])
-            g = metric_graph(positions[w, live], radius) if live.size >= 2 else None
-            if g is not None:
-                parts.append((w * n + live[g.i], w * n + live[g.j], g.offset, g.distance))
-        if not parts:
-            return _empty_graph(worlds * n, positions.shape[-1])
-        return NeighbourGraph(worlds * n, *(np.concatenate(x) for x in zip(*parts, strict=True)))
-    edges = dense_world_edges(np.ascontiguousarray(positions), np.ascontiguousarray(alive, dtype=bool), float(radius))
-    return NeighbourGraph(worlds * n, *edges)
-
-
-def _empty_graph(n: int, d: int) -> NeighbourGraph:
-    empty = np.zeros(0, dtype=np.int64)
-    return NeighbourGraph(n, empty, empty.copy(), np.zeros((0, d)), np.zeros(0))
+    positions = np.ascontiguousarray(positions, dtype=float)
+    edges = world_edges(positions, np.ascontiguousarray(alive, dtype=bool), float(radius))
+    return NeighbourGraph(positions.shape[0] * positions.shape[1], *edges)
 
 
 def sector_index(azimuth: np.ndarray, n_sectors: int, heading: float | np.ndarray = 0.0) -> np.ndarray:

@@ -95,6 +95,163 @@ def dense_world_edges(
     return i, j, offset, distance
 
 
+DENSE_MAX = 256
+"""Worlds up to this size find their metric pairs from the dense ``n × n`` distance table
+(:func:`dense_world_edges`), faster there; larger ones from a grid of cells of side r_s (:func:`cell_world_edges`,
+O(n·k)). Both give the same edges, offsets and order."""
+MAX_CELLS_PER_ROBOT = 4
+"""A world's grid has at most this many cells per live robot (plus 16); a swarm spread wider gets larger cells."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _grid(positions: np.ndarray, alive: np.ndarray, radius: float):
+    """The cells of one world's live robots with finite positions: ``(cell, start, members, gx, gy)``.
+
+    ``cell[a]`` is robot a's cell ``cx * gy + cy`` (−1: dead or not finite, no edges), ``members[start[c]:start[c
+    + 1]]`` the robots of cell c in index order. Cells are squares of side at least ``radius``, so every neighbour
+    of a robot lies in its cell or one of the 8 around it.
+    """
+    n = alive.size
+    lo_x = lo_y = np.inf
+    hi_x = hi_y = -np.inf
+    live = 0
+    for a in range(n):
+        x, y = positions[a, 0], positions[a, 1]
+        if alive[a] and math.isfinite(x) and math.isfinite(y):
+            lo_x, hi_x, lo_y, hi_y = min(lo_x, x), max(hi_x, x), min(lo_y, y), max(hi_y, y)
+            live += 1
+    limit = MAX_CELLS_PER_ROBOT * live + 16.0
+    span_x, span_y = hi_x - lo_x, hi_y - lo_y
+    size = radius
+    one = not (span_x < 1e300 and span_y < 1e300) or live == 0  # (the spans overflow): one cell, every pair tried
+    if not one:
+        while (span_x / size + 1.0) * (span_y / size + 1.0) > limit:
+            size *= 2.0
+    gx = 1 if one else int(span_x / size) + 1
+    gy = 1 if one else int(span_y / size) + 1
+    cell = np.full(n, -1, dtype=np.int64)
+    start = np.zeros(gx * gy + 1, dtype=np.int64)
+    for a in range(n):
+        x, y = positions[a, 0], positions[a, 1]
+        if alive[a] and math.isfinite(x) and math.isfinite(y):
+            cx = 0 if one else min(int((x - lo_x) / size), gx - 1)
+            cy = 0 if one else min(int((y - lo_y) / size), gy - 1)
+            cell[a] = cx * gy + cy
+            start[cell[a] + 1] += 1
+    for c in range(gx * gy):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(start[-1], dtype=np.int64)
+    for a in range(n):  # in index order: each cell's members stay sorted
+        if cell[a] >= 0:
+            members[fill[cell[a]]] = a
+            fill[cell[a]] += 1
+    return cell, start, members, gx, gy
+
+
+FORWARD_CELLS = ((0, 1), (1, -1), (1, 0), (1, 1))
+"""The cells after a cell (besides itself) whose robots can be its robots' neighbours: each pair of adjacent cells
+is searched once, from the first of the two."""
+
+
+@numba.njit(cache=True, nogil=True)
+def _is_neighbour(positions: np.ndarray, a: int, b: int, radius: float, threshold: float) -> bool:
+    """Eq. 2's strict test as :func:`dense_world_edges` makes it: squares summed from zero, an inclusive candidate
+    test, then the strict one on the root (symmetric in a, b: the squares of ``p_b − p_a`` and ``p_a − p_b`` agree)."""
+    squared = 0.0
+    for q in range(positions.shape[1]):
+        delta = positions[b, q] - positions[a, q]
+        squared += delta * delta
+    return squared <= threshold and math.sqrt(squared) < radius
+
+
+@numba.njit(cache=True, nogil=True)
+def _counting_order(keys: np.ndarray, order: np.ndarray, buckets: int) -> np.ndarray:
+    """``order`` stably re-sorted by ``keys[order]`` (a counting sort over ``buckets`` values)."""
+    start = np.zeros(buckets + 1, dtype=np.int64)
+    for e in order:
+        start[keys[e] + 1] += 1
+    for k in range(buckets):
+        start[k + 1] += start[k]
+    out = np.empty_like(order)
+    for e in order:
+        out[start[keys[e]]] = e
+        start[keys[e]] += 1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def cell_world_edges(
+    positions: np.ndarray, alive: np.ndarray, radius: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`dense_world_edges` (the same arguments, edges, offsets and order) from a grid of cells per world:
+    O(n·k) for k neighbours instead of O(n²), for large worlds. Each unordered pair is tested once (a cell with
+    itself and its :data:`FORWARD_CELLS`), both directions are sorted by receiving node then neighbour with two
+    counting sorts, then the offsets are taken as the dense kernel takes them."""
+    worlds, n, d = positions.shape
+    threshold = radius * radius * (1.0 + 1e-12)
+    first = np.empty(32 * worlds * n + 16, dtype=np.int64)  # pairs: grown if a swarm is denser
+    second = np.empty_like(first)
+    pairs = 0
+    for w in range(worlds):
+        world = positions[w]
+        _, start, members, gx, gy = _grid(world, alive[w], radius)
+        for cx in range(gx):
+            for cy in range(gy):
+                c = cx * gy + cy
+                for k in range(start[c], start[c + 1]):
+                    a = members[k]
+                    for step in range(len(FORWARD_CELLS) + 1):
+                        if step == 0:  # the cell itself: the robots after a
+                            lo, hi = k + 1, start[c + 1]
+                        else:
+                            x, y = cx + FORWARD_CELLS[step - 1][0], cy + FORWARD_CELLS[step - 1][1]
+                            if x >= gx or y < 0 or y >= gy:
+                                continue
+                            lo, hi = start[x * gy + y], start[x * gy + y + 1]
+                        for m in range(lo, hi):
+                            b = members[m]
+                            if _is_neighbour(world, a, b, radius, threshold):
+                                if pairs == first.size:  # grow the pair buffers
+                                    first = np.concatenate((first, np.empty_like(first)))
+                                    second = np.concatenate((second, np.empty_like(second)))
+                                first[pairs] = w * n + a
+                                second[pairs] = w * n + b
+                                pairs += 1
+    count = 2 * pairs
+    src = np.empty(count, dtype=np.int64)
+    dst = np.empty(count, dtype=np.int64)
+    for e in range(pairs):
+        src[2 * e], dst[2 * e] = first[e], second[e]
+        src[2 * e + 1], dst[2 * e + 1] = second[e], first[e]
+    nodes = worlds * n
+    order = _counting_order(src, _counting_order(dst, np.arange(count), nodes), nodes)  # by i, then j
+    i = src[order]
+    j = dst[order]
+    offset = np.empty((count, d))
+    distance = np.empty(count)
+    flat = positions.reshape(nodes, d)
+    for e in range(count):
+        squared = 0.0
+        for q in range(d):
+            delta = flat[j[e], q] - flat[i[e], q]
+            offset[e, q] = delta
+            squared += delta * delta
+        distance[e] = math.sqrt(squared)
+    return i, j, offset, distance
+
+
+@numba.njit(cache=True, nogil=True)
+def world_edges(
+    positions: np.ndarray, alive: np.ndarray, radius: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The metric edges of every world (see :func:`dense_world_edges`): from the dense table for worlds of up to
+    :data:`DENSE_MAX` robots, else from cells."""
+    if positions.shape[1] <= DENSE_MAX:
+        return dense_world_edges(positions, alive, radius)
+    return cell_world_edges(positions, alive, radius)
+
+
 @numba.njit(cache=True, nogil=True)
 def _planar_substeps(
     ptr: np.ndarray, j: np.ndarray, c1: float, c2: np.ndarray, hear: np.ndarray, diag_p: np.ndarray,
@@ -641,7 +798,7 @@ def swarm_control_step(
     altitude = np.empty(nodes)
     for r in range(nodes):
         altitude[r] = positions[r // n, r % n, 2]
-    i, j, offset, distance = dense_world_edges(xy, alive.reshape(worlds, n), radius)
+    i, j, offset, distance = world_edges(xy, alive.reshape(worlds, n), radius)
 
     crash = np.empty(nodes, dtype=np.bool_)
     collision = np.empty(nodes, dtype=np.bool_)
@@ -686,9 +843,9 @@ def swarm_control_step(
             (crash, collision, outside, failure), (p_new, v_new, a_new))
 
 
-GRAPH_KERNELS = (dense_world_edges, negotiation_substeps, negotiation_coefficients, reference_forcing_into,
-                 termination_flags, shepherding_on_observations, line_of_sight_edges, fill_observations,
-                 reward_terms_into, swarm_control_step)
+GRAPH_KERNELS = (dense_world_edges, cell_world_edges, world_edges, negotiation_substeps, negotiation_coefficients,
+                 reference_forcing_into, termination_flags, shepherding_on_observations, line_of_sight_edges,
+                 fill_observations, reward_terms_into, swarm_control_step)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -702,7 +859,8 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     if say is not None and not all(kernel.signatures or cached_on_disk(kernel) for kernel in GRAPH_KERNELS):
         say("compiling the swarm kernels: graph, terminations, negotiation, observations, law (numba, first run "
             "only; cached afterwards) ...")
-    dense_world_edges(np.zeros((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0)
+    for edges in (dense_world_edges, cell_world_edges, world_edges):
+        edges(np.zeros((1, 1, 2)), np.ones((1, 1), dtype=np.bool_), 1.0)
     one = np.zeros(1, dtype=np.int64)
     rows, x = np.zeros(1), np.zeros((1, 2))
     negotiation_substeps(np.zeros(2, dtype=np.int64), one[:0], 1.0, rows, rows, rows, rows, np.zeros((0, 1, 2)), 0.1,

@@ -46,7 +46,7 @@ import numpy as np
 from herdsim.controllers import graph_kernels
 from herdsim.controllers.base import SwarmState
 from herdsim.controllers.comms import LossyNegotiator
-from herdsim.controllers.graph import DENSE_MAX, NeighbourGraph, line_of_sight, world_metric_graph
+from herdsim.controllers.graph import NeighbourGraph, line_of_sight, world_metric_graph
 from herdsim.controllers.graph_kernels import swarm_control_step
 from herdsim.controllers.negotiation import Negotiator, VirtualCentre, reference_samples
 from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
@@ -200,13 +200,11 @@ class SwarmCore:
         self.config = config
         self.n_worlds, self.n = int(n_worlds), config.n_drones
         self.dt = config.control_dt
-        self.fused_step = self.n <= DENSE_MAX
-        """Run each control step's swarm layer in one compiled call (:meth:`_fused_control_step`; swarms of up to
-        ``graph.DENSE_MAX`` drones with exact sensing and the ideal radio). False: one kernel call per stage
-        (:meth:`_composed_control_step`, what larger swarms, sensing models and the lossy radio use), the same
-        numbers; for comparing the two."""
-        if self.fused_step:
-            graph_kernels.warm_up(progress_line)  # first run: compiles, and says so on stderr; then loads the cache
+        self.fused_step = True
+        """Run each control step's swarm layer in one compiled call (:meth:`_fused_control_step`, with exact sensing
+        and the ideal radio). False: one kernel call per stage (:meth:`_composed_control_step`, what sensing models
+        and the lossy radio use), the same numbers; for comparing the two."""
+        graph_kernels.warm_up(progress_line)  # first run: compiles, and says so on stderr; then loads the cache
         self.task = config.task_object
         self.max_steps = max(1, round(config.episode_length * config.control_rate_hz))
         self.layout = ObservationLayout(config.n_sectors)

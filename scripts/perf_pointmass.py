@@ -1,6 +1,6 @@
 """``herdsim perf pointmass``: control steps per second of the full shepherding scheme on point masses.
 
-Each control step is the whole scheme: metric graph (cKDTree), negotiation with 10 sub-steps,
+Each control step is the whole scheme: metric graph (compiled: dense table or cells), 10 negotiation sub-steps,
 line-of-sight roles and the law, plus the double-integrator update (positions are put back after each
 step, so the timed layout is the one named). Two layouts per size, since the cost
 follows the number of metric neighbours: ``start`` is a scenario-like attachment cloud (spacing 6 m, as
@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from herdsim.controllers import graph_kernels
 from herdsim.controllers.negotiation import NegotiationParams
 from herdsim.controllers.shepherding import ShepherdingController
 from herdsim.envs.benchmark.scenarios import attachment_cloud
@@ -63,6 +64,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seconds", type=float, default=3.0, help="wall time per size")
     parser.add_argument("--substeps", type=int, default=10)
     args = parser.parse_args(argv)
+    graph_kernels.warm_up(lambda line: print(line, flush=True))  # a cold cache compiles here, not in a timed step
     print("| layout | n | control steps/s | µs per robot-step | vs n=200 per robot | mean metric degree |")
     print("|---|---:|---:|---:|---:|---:|")
     for layout in LAYOUTS:

@@ -82,7 +82,7 @@ def run_core(core: SwarmCore, seeds: list[int], steps: int, fused: bool) -> list
 
 
 @settings(max_examples=30, deadline=None)
-@given(worlds=st.integers(1, 4), n=st.integers(2, 64), seed=st.integers(0, 2**31 - 1),
+@given(worlds=st.integers(1, 4), n=st.one_of(st.integers(2, 64), st.just(300)), seed=st.integers(0, 2**31 - 1),
        task=st.sampled_from(["aggregate", "track", "mission"]), failures=st.booleans(),
        collision=st.sampled_from([0.5, 3.0]))
 def test_the_fused_control_step_equals_the_kernels_called_one_by_one(worlds, n, seed, task, failures, collision):

@@ -23,22 +23,6 @@ def test_metric_graph_matches_brute_force(rng):
     np.testing.assert_array_equal(g.degree, ((dense < 8.4).sum(1) - 1))
 
 
-@pytest.mark.parametrize("n", [2, 30, 64, 65, 300])
-def test_dense_and_tree_pair_search_give_the_same_graph(rng, n, monkeypatch):
-    """Small swarms search pairs in the dense distance table, large ones in a cKDTree: identical graphs."""
-    import herdsim.controllers.graph as graph_module
-
-    p = rng.uniform(0, 2.5 * np.sqrt(n), (n, 2))
-    p[-1] = p[0] + [8.4, 0.0]  # a pair exactly at r_s: excluded by both
-    graphs = []
-    for dense_max in (10**6, 0):
-        monkeypatch.setattr(graph_module, "DENSE_MAX", dense_max)
-        graphs.append(metric_graph(p, 8.4))
-    for field in ("i", "j", "offset", "distance", "azimuth"):
-        np.testing.assert_array_equal(getattr(graphs[0], field), getattr(graphs[1], field))
-    assert not ((graphs[0].i == 0) & (graphs[0].j == n - 1)).any()
-
-
 def test_metric_graph_is_strict_at_the_sensing_range():
     g = metric_graph(np.array([[0.0, 0.0], [8.4, 0.0]]), 8.4)
     assert g.i.size == 0

@@ -47,6 +47,32 @@ def test_kernel_equals_numpy_oracle(seed, worlds, n, d):
     assert got[0].size > 0
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), worlds=st.integers(1, 3), n=st.sampled_from([2, 3, 65, 300, 1000]),
+       d=st.sampled_from([2, 3]), layout=st.sampled_from(["dense", "sparse", "clusters", "far", "broken"]))
+def test_the_cell_grid_gives_the_dense_tables_edges(seed, worlds, n, d, layout):
+    """The grid of cells (large worlds) and the dense table (small ones) give the same edges, offsets and order,
+    bit for bit: crowded and sparse swarms, clusters far apart (the grid's size cap), robots 1e200 m away,
+    NaN and inf positions (no edges), dead robots, pairs exactly at r_s."""
+    rng = np.random.default_rng(seed)
+    spread = {"dense": 1.2, "sparse": 6.0, "clusters": 1.0, "far": 3.0, "broken": 3.0}[layout] * np.sqrt(n)
+    positions = rng.uniform(-spread, spread, size=(worlds, n, d))
+    if layout == "clusters":
+        positions += rng.choice([-5000.0, 0.0, 5000.0], size=(worlds, n, 1))
+    if layout == "far":
+        positions[:, -1, 0] = 1e200
+    if layout == "broken":
+        positions[:, 0, 1], positions[:, -1, 0] = np.nan, -np.inf
+    positions[:, 1] = positions[:, 0] + R_S * np.eye(d)[0]  # exactly r_s: not a neighbour
+    alive = rng.random((worlds, n)) > 0.1
+    dense, cells = graph_kernels.dense_world_edges(positions, alive, R_S), graph_kernels.cell_world_edges(
+        positions, alive, R_S)
+    for got, want in zip(cells, dense, strict=True):
+        np.testing.assert_array_equal(got, want)
+    if layout in ("dense", "clusters") and n > 3:
+        assert dense[0].size > 0
+
+
 def test_pairs_at_the_range_are_strictly_out_and_dead_robots_have_no_edges():
     positions, alive = _batch(0, 3, 30, 3)
     alive[1, 5] = False
