@@ -6,8 +6,10 @@ is one array operation over all worlds: the backend integrates every drone at on
 built per world (:func:`~herdsim.controllers.graph.world_metric_graph`: an edge never joins two worlds),
 the negotiation sums over each drone's own neighbours (one compiled call for all worlds), the line-of-sight
 sectors and observations are per drone, and every swarm-level quantity (centroid, components, mean
-spacing, metrics) is taken per world. A batch of B worlds and the same B worlds stepped one at a time give
-the same numbers, bit for bit on point masses (tested).
+spacing, metrics) is taken per world. After the backend has moved the drones, the swarm layer of a step
+(graph, terminations, negotiation, line of sight, observations) is one compiled call,
+:func:`~herdsim.controllers.graph_kernels.swarm_control_step`. A batch of B worlds and the same B worlds stepped
+one at a time give the same numbers, bit for bit on point masses (tested).
 
     core = SwarmCore(SwarmEnvConfig(n_drones=20), n_worlds=64)
     obs, infos = core.reset([np.random.default_rng(s) for s in range(64)])  # (64, 20, 41), 64 dicts

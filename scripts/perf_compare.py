@@ -15,7 +15,9 @@ Cases (``--cases``), each scripted (the shepherding law on the observations):
 * ``vec:BACKEND:WORLDS:N``: the native vector env (``HerdVectorEnv``), agent-steps/s;
 * ``parallel:BACKEND:N`` / ``gym:BACKEND:N``: one world behind PettingZoo's ``ParallelEnv`` or the Gymnasium
   env, agent-steps/s (episodes reset as they end);
-* ``mission``: the 50-drone flight of ``herdsim fly`` from 12 s on (airborne, aggregating), real-time factor.
+* ``mission``: the 50-drone flight of ``herdsim fly`` from 12 s on (airborne, aggregating), real-time factor;
+* ``scheme:LAYOUT:N``: the shepherding scheme of ``herdsim perf pointmass`` on its held ``start`` or ``settled``
+  layout of N point masses (no env), control steps/s.
 
 The worker file is run by path and imports only APIs older revisions have too, so either side may be any
 revision since the batched core.
@@ -122,12 +124,23 @@ def _mission_case() -> Callable[[float], float]:
     return run
 
 
+def _scheme_case(layout: str, n: int) -> Callable[[float], float]:
+    from herdsim.scripts.perf_pointmass import measure
+
+    def run(seconds: float) -> float:
+        return measure(n, seconds, layout)["steps_per_s"]
+
+    return run
+
+
 def parse_case(spec: str) -> tuple:
     """``--cases`` entry → ``(kind, *arguments)``; ``ValueError`` saying the accepted forms if malformed."""
     kind, *rest = spec.split(":")
-    forms = "use vec:BACKEND:WORLDS:N, parallel:BACKEND:N, gym:BACKEND:N or mission (BACKEND pointmass or mujoco)"
-    shapes = {"vec": 3, "parallel": 2, "gym": 2, "mission": 0}
-    if shapes.get(kind) != len(rest) or (rest and rest[0] not in ("pointmass", "mujoco")):
+    forms = ("use vec:BACKEND:WORLDS:N, parallel:BACKEND:N, gym:BACKEND:N, mission (BACKEND pointmass or mujoco) "
+             "or scheme:LAYOUT:N (LAYOUT start or settled)")
+    shapes = {"vec": 3, "parallel": 2, "gym": 2, "mission": 0, "scheme": 2}
+    names = ("start", "settled") if kind == "scheme" else ("pointmass", "mujoco")
+    if shapes.get(kind) != len(rest) or (rest and rest[0] not in names):
         raise ValueError(f"unknown case {spec!r}: {forms}")
     try:
         sizes = [int(x) for x in rest[1:]]
@@ -145,6 +158,8 @@ def make_case(spec: str) -> Callable[[float], float]:
         return _vector_case(*arguments)
     if kind == "mission":
         return _mission_case()
+    if kind == "scheme":
+        return _scheme_case(*arguments)
     return _single_case(kind, *arguments)
 
 
