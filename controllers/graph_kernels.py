@@ -95,10 +95,11 @@ def dense_world_edges(
     return i, j, offset, distance
 
 
-DENSE_MAX = 256
+DENSE_MAX = 64
 """Worlds up to this size find their metric pairs from the dense ``n × n`` distance table
 (:func:`dense_world_edges`), faster there; larger ones from a grid of cells of side r_s (:func:`cell_world_edges`,
-O(n·k)). Both give the same edges, offsets and order."""
+O(n·k)). Both give the same edges, offsets and order. (Dense stays faster up to a few hundred robots, but its
+table holds ``n_worlds · n²`` flags: 16 MB at the most worlds, 4096, of 64.)"""
 MAX_CELLS_PER_ROBOT = 4
 """A world's grid has at most this many cells per live robot (plus 16); a swarm spread wider gets larger cells."""
 
