@@ -254,48 +254,6 @@ def world_edges(
 
 
 @numba.njit(cache=True, nogil=True)
-def _planar_substeps(
-    ptr: np.ndarray, j: np.ndarray, c1: float, c2: np.ndarray, hear: np.ndarray, diag_p: np.ndarray,
-    diag_v: np.ndarray, forcing: np.ndarray, h: float, substeps: int, p_hat: np.ndarray, v_hat: np.ndarray,
-    a_hat: np.ndarray, new_a: np.ndarray,
-) -> None:
-    """:func:`negotiation_substeps` for ``d = 2``, the same sums in the same order, 2-3× faster: each robot's
-    ``(p̂, v̂, â)`` packed in one row (one cache line per neighbour read) and both axes summed in one pass."""
-    n = p_hat.shape[0]
-    tracking = forcing.shape[0] > 0
-    state = np.empty((n, 6))
-    for i in range(n):
-        for c in range(2):
-            state[i, c], state[i, 2 + c], state[i, 4 + c] = p_hat[i, c], v_hat[i, c], a_hat[i, c]
-    for k in range(substeps):
-        for i in range(n):
-            px = py = vx = vy = ax = ay = 0.0
-            for e in range(ptr[i], ptr[i + 1]):
-                q = j[e]
-                px += state[q, 0]
-                py += state[q, 1]
-                vx += state[q, 2]
-                vy += state[q, 3]
-                ax += state[q, 4]
-                ay += state[q, 5]
-            new_x = diag_p[i] * state[i, 0] + c1 * px + diag_v[i] * state[i, 2] + c2[i] * vx + hear[i] * ax
-            new_y = diag_p[i] * state[i, 1] + c1 * py + diag_v[i] * state[i, 3] + c2[i] * vy + hear[i] * ay
-            if tracking:
-                new_x += forcing[k, i, 0]
-                new_y += forcing[k, i, 1]
-            new_a[i, 0] = new_x
-            new_a[i, 1] = new_y
-        for i in range(n):
-            for c in range(2):
-                state[i, 4 + c] = new_a[i, c]
-                state[i, 2 + c] += h * new_a[i, c]
-                state[i, c] += h * state[i, 2 + c]
-    for i in range(n):
-        for c in range(2):
-            p_hat[i, c], v_hat[i, c], a_hat[i, c] = state[i, c], state[i, 2 + c], state[i, 4 + c]
-
-
-@numba.njit(cache=True, nogil=True)
 def negotiation_substeps(
     ptr: np.ndarray, j: np.ndarray, c1: float, c2: np.ndarray, hear: np.ndarray, diag_p: np.ndarray,
     diag_v: np.ndarray, forcing: np.ndarray, h: float, substeps: int, p_hat: np.ndarray, v_hat: np.ndarray,
@@ -320,10 +278,40 @@ def negotiation_substeps(
         new_a: ``(n, d)`` float64 work space.
     """
     n, d = p_hat.shape
-    if d == 2:  # the swarms' case
-        _planar_substeps(ptr, j, c1, c2, hear, diag_p, diag_v, forcing, h, substeps, p_hat, v_hat, a_hat, new_a)
-        return
     tracking = forcing.shape[0] > 0
+    if d == 2:  # the swarms' case, 2-3× faster: each robot's (p̂, v̂, â) packed in one row (one cache line per
+        # neighbour read) and both axes summed in one pass over the edges; the same sums in the same order
+        state = np.empty((n, 6))
+        for i in range(n):
+            for c in range(2):
+                state[i, c], state[i, 2 + c], state[i, 4 + c] = p_hat[i, c], v_hat[i, c], a_hat[i, c]
+        for k in range(substeps):
+            for i in range(n):
+                px = py = vx = vy = ax = ay = 0.0
+                for e in range(ptr[i], ptr[i + 1]):
+                    q = j[e]
+                    px += state[q, 0]
+                    py += state[q, 1]
+                    vx += state[q, 2]
+                    vy += state[q, 3]
+                    ax += state[q, 4]
+                    ay += state[q, 5]
+                new_x = diag_p[i] * state[i, 0] + c1 * px + diag_v[i] * state[i, 2] + c2[i] * vx + hear[i] * ax
+                new_y = diag_p[i] * state[i, 1] + c1 * py + diag_v[i] * state[i, 3] + c2[i] * vy + hear[i] * ay
+                if tracking:
+                    new_x += forcing[k, i, 0]
+                    new_y += forcing[k, i, 1]
+                new_a[i, 0] = new_x
+                new_a[i, 1] = new_y
+            for i in range(n):
+                for c in range(2):
+                    state[i, 4 + c] = new_a[i, c]
+                    state[i, 2 + c] += h * new_a[i, c]
+                    state[i, c] += h * state[i, 2 + c]
+        for i in range(n):
+            for c in range(2):
+                p_hat[i, c], v_hat[i, c], a_hat[i, c] = state[i, c], state[i, 2 + c], state[i, 4 + c]
+        return
     for k in range(substeps):
         for i in range(n):
             for c in range(d):
