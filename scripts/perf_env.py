@@ -7,8 +7,9 @@ runs the aggregate task's 30 s episodes for about ``--seconds`` of wall time fro
 uniform random actions in the action box, once with the scripted shepherding policy (the batched policy on
 the stacked observations). Random drones collide and leave (PettingZoo) or end the episode (Gymnasium: any
 termination ends it), so the mean number of live drones is shown. "env overhead" is the share of a step
-spent on what the interface adds around the physics and the swarm's communication layer (metric graph,
-negotiation, line-of-sight roles): building observations, computing rewards and packing dicts.
+spent outside the core's step: computing the rewards and what the interface adds (dicts, stacking, checks).
+The observations are built inside the core's one compiled call with the metric graph, the negotiation and the
+line-of-sight roles, so they count as the core's.
 
 A third table measures the native vector env (``--vector 1x20 16x20 64x20 16x50``): B worlds of N drones
 in one batched core, and the cost per agent-step relative to one world of the same N. ``--json PATH``
@@ -27,9 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from herdsim.controllers.observation_layout import build_observations
 from herdsim.controllers.policies import ShepherdingPolicy
-from herdsim.envs.benchmark.tasks import reward_terms
 from herdsim.envs.core import SingleWorldCore
 from herdsim.envs.gym_env import HerdGymEnv
 from herdsim.envs.pettingzoo_env import HerdParallelEnv
@@ -103,10 +102,13 @@ def rollout(face: Interface, seconds: float, policy: Callable[[np.ndarray], np.n
 
 
 def overhead(face: Interface, steps: int, policy: Callable[[np.ndarray], np.ndarray]) -> float:
-    """Share of the env's ``step`` time under ``policy`` spent on observations, rewards and dict packing.
+    """Share of the env's ``step`` time under ``policy`` spent outside the core's step: the reward terms
+    (scored when the env reads them) and the interface's packing (dicts, stacking, checks).
 
-    One rollout: each step times the whole ``step`` and the core step inside it (the rest is packing),
-    then times building the observations and the rewards again on that step's inputs.
+    The observations are built inside the core's compiled control step (``graph_kernels.swarm_control_step``),
+    a few microseconds that cannot be timed apart, so they count as the core's. (Before the step was fused,
+    this re-timed the numpy observation builder and the rewards on each step's inputs and added them, which
+    counted the rewards twice.)
     """
     core = face.core
     core_step = core.step
@@ -120,22 +122,15 @@ def overhead(face: Interface, steps: int, policy: Callable[[np.ndarray], np.ndar
 
     core.step = timed_step
     obs = face.env.reset(seed=1)[0]
-    total = extra = 0.0
+    total = 0.0
     for _ in range(steps):
         actions = face.unstack(policy(face.stack(obs)))  # the policy is not the env's cost
         start = time.perf_counter()
         out = face.env.step(actions)
         total += time.perf_counter() - start
-        ctx = core.context
-        start = time.perf_counter()
-        build_observations(core.layout, core.backend.velocities() / core.config.scale,
-                           ctx.altitude_error.reshape(-1), core.negotiator.centre, ctx.positions.reshape(-1, 2),
-                           core.los, core.herding, core.alive)
-        reward_terms(ctx, core.config.rewards, core.config.sensing_range)
-        extra += time.perf_counter() - start
         obs = face.env.reset()[0] if face.ended(out) else out[0]
     core.step = core_step
-    return (extra + total - spent["core"]) / total
+    return (total - spent["core"]) / total
 
 
 def measure(api: str, backend: str, n: int, seconds: float, control_rate: float) -> dict:
