@@ -109,8 +109,8 @@ def _grid(positions: np.ndarray, alive: np.ndarray, radius: float):
     """The cells of one world's live robots with finite positions: ``(cell, start, members, gx, gy)``.
 
     ``cell[a]`` is robot a's cell ``cx * gy + cy`` (−1: dead or not finite, no edges), ``members[start[c]:start[c
-    + 1]]`` the robots of cell c in index order. Cells are squares of side at least ``radius``, so every neighbour
-    of a robot lies in its cell or one of the 8 around it.
+    + 1]]`` the robots of cell c in index order. Cells are squares of side greater than ``radius``, so every
+    neighbour of a robot lies in its cell or one of the 8 around it.
     """
     n = alive.size
     lo_x = lo_y = np.inf
@@ -123,7 +123,9 @@ def _grid(positions: np.ndarray, alive: np.ndarray, radius: float):
             live += 1
     limit = MAX_CELLS_PER_ROBOT * live + 16.0
     span_x, span_y = hi_x - lo_x, hi_y - lo_y
-    size = radius
+    # a hair wider than r_s: the rounding of (x − lo) / size (relative 3e-16 of at most ~4n cells per axis) then
+    # cannot put two robots nearer than r_s two cells apart
+    size = radius * (1.0 + 1e-6)
     one = not (span_x < 1e300 and span_y < 1e300) or live == 0  # (the spans overflow): one cell, every pair tried
     if not one:
         while (span_x / size + 1.0) * (span_y / size + 1.0) > limit:

@@ -73,6 +73,20 @@ def test_the_cell_grid_gives_the_dense_tables_edges(seed, worlds, n, d, layout):
         assert dense[0].size > 0
 
 
+@pytest.mark.parametrize("origin", [0.0, 1e3, 1e6, -3e7])
+def test_the_cell_grid_finds_pairs_just_inside_the_range_across_cell_edges(origin):
+    """Robots in chains at spacing r_s (1 − 1e-12) (neighbours) and r_s (not), far from the origin too: each pair
+    straddles cell edges, and the grid still finds exactly the dense table's pairs."""
+    chain = np.arange(80, dtype=float)[:, None] * np.array([R_S * (1 - 1e-12), 0.0])
+    exact = np.arange(80, dtype=float)[:, None] * np.array([0.0, R_S]) + [0.0, 5.0 * R_S]
+    positions = np.concatenate([chain, exact, chain[::-1] @ np.array([[0.6, 0.8], [-0.8, 0.6]])])[None] + origin
+    alive = np.ones(positions.shape[:2], dtype=bool)
+    dense = graph_kernels.dense_world_edges(positions, alive, R_S)
+    for got, want in zip(graph_kernels.cell_world_edges(positions, alive, R_S), dense, strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert (dense[3] > R_S * (1 - 1e-9)).sum() >= 40, "the chains must hold pairs just inside the range"
+
+
 def test_pairs_at_the_range_are_strictly_out_and_dead_robots_have_no_edges():
     positions, alive = _batch(0, 3, 30, 3)
     alive[1, 5] = False
