@@ -781,14 +781,11 @@ def swarm_control_step(
     worlds, n, _ = positions.shape
     nodes = worlds * n
     xy = np.empty((worlds, n, 2))
+    altitude = np.empty(nodes)
     for w in range(worlds):
         for k in range(n):
-            xy[w, k, 0] = positions[w, k, 0]
-            xy[w, k, 1] = positions[w, k, 1]
+            xy[w, k, 0], xy[w, k, 1], altitude[w * n + k] = positions[w, k, 0], positions[w, k, 1], positions[w, k, 2]
     flat = xy.reshape(nodes, 2)
-    altitude = np.empty(nodes)
-    for r in range(nodes):
-        altitude[r] = positions[r // n, r % n, 2]
     i, j, offset, distance = world_edges(xy, alive.reshape(worlds, n), radius)
 
     crash = np.empty(nodes, dtype=np.bool_)

@@ -263,6 +263,7 @@ def test_termination_kernel_equals_the_numpy_oracle(seed, n, spread, collision, 
 
     from herdsim.controllers.graph import metric_graph
     from herdsim.envs.benchmark.tasks import terminations
+    from herdsim.envs.core import without
 
     rng = np.random.default_rng(seed)
     xy, z = rng.uniform(-spread, spread, (n, 2)), rng.uniform(0.0, 120.0, n)
@@ -271,9 +272,7 @@ def test_termination_kernel_equals_the_numpy_oracle(seed, n, spread, collision, 
     if broken:
         xy[rng.random(n) < 0.1] = np.nan
     alive, crashed = rng.random(n) < 0.8, rng.random(n) < 0.1
-    graph = metric_graph(np.where(np.isnan(xy), 1e9, xy), 8.4)
-    keep = alive[graph.i] & alive[graph.j]
-    graph = graph.subset(np.flatnonzero(keep))
+    graph = without(metric_graph(np.where(np.isnan(xy), 1e9, xy), 8.4), alive)  # the live drones' graph
     failing = rng.random(n) < 0.2 if failures else None
     params = TerminationParams(collision_distance=collision, enabled=enabled)
     got = terminations(xy, z, crashed, alive, graph, params, failing)
