@@ -11,7 +11,8 @@ anywhere is safe to open. Evaluation needs torch but not the training library.
 
 The actor is the deterministic part of a Gaussian policy: normalise the observation with fixed running
 statistics, ``z = clip((obs − mean) / sqrt(var + eps), ±clip)``, then an MLP to the action mean. The env
-clips actions to its box.
+clips actions to its box. An actor with an ``action_box`` (a tanh-squashed Gaussian, BenchMARL's
+``TanhNormal``) maps the mean into the box instead: ``mid + half · tanh(mlp(z))``.
 """
 
 from __future__ import annotations
@@ -53,10 +54,13 @@ class MLPActor(nn.Module):
         activation: a key of :data:`ACTIVATIONS`.
         obs_clip: bound of the normalised observation.
         obs_eps: added to the variance before the square root.
+        action_box: ``(low, high)``, each ``act_dim`` floats with low < high: squash the output into this box
+            (``mid + half · tanh``); None (default): the output is the action mean as it is.
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (64, 64), activation: str = "tanh",
-                 obs_clip: float = 10.0, obs_eps: float = 1e-8) -> None:
+                 obs_clip: float = 10.0, obs_eps: float = 1e-8,
+                 action_box: tuple[Sequence[float], Sequence[float]] | None = None) -> None:
         super().__init__()
         check_range("MLPActor", "obs_dim", obs_dim, 1)
         check_range("MLPActor", "act_dim", act_dim, 1)
@@ -74,6 +78,11 @@ class MLPActor(nn.Module):
         self.net = nn.Sequential(*layers)
         self.register_buffer("obs_mean", torch.zeros(self.obs_dim))
         self.register_buffer("obs_var", torch.ones(self.obs_dim))
+        self.action_box = None if action_box is None else checked_box(action_box, self.act_dim)
+        if self.action_box is not None:
+            low, high = (torch.tensor(b, dtype=torch.float32) for b in self.action_box)
+            self.register_buffer("box_mid", (high + low) / 2, persistent=False)
+            self.register_buffer("box_half", (high - low) / 2, persistent=False)
 
     @classmethod
     def for_weights(cls, *args: Any, **kwargs: Any) -> MLPActor:
@@ -94,11 +103,28 @@ class MLPActor(nn.Module):
         return torch.clamp(z, -self.obs_clip, self.obs_clip)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """``(..., obs_dim)`` raw observations → ``(..., act_dim)`` action means."""
-        return self.net(self.normalise(obs))
+        """``(..., obs_dim)`` raw observations → ``(..., act_dim)`` action means (squashed into
+        :attr:`action_box` if the actor has one)."""
+        out = self.net(self.normalise(obs))
+        return out if self.action_box is None else self.box_mid + self.box_half * torch.tanh(out)
 
     def n_parameters(self) -> int:
         return sum(p.numel() for p in self.parameters())
+
+
+def checked_box(box: object, act_dim: int) -> tuple[list[float], list[float]]:
+    """``(low, high)`` as two lists of ``act_dim`` finite floats with low < high; ``ValueError`` otherwise."""
+    try:
+        low, high = (np.asarray(b, dtype=float).reshape(-1) for b in box)  # type: ignore[union-attr]
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"MLPActor: action_box must be (low, high), two sequences of {act_dim} floats; "
+                         f"got {box!r} ({err})") from None
+    if low.shape != (act_dim,) or high.shape != (act_dim,):
+        raise ValueError(f"MLPActor: action_box needs {act_dim} values in low and in high; "
+                         f"got {low.size} and {high.size}")
+    if not (np.isfinite(low).all() and np.isfinite(high).all() and (low < high).all()):
+        raise ValueError(f"MLPActor: action_box needs finite low < high in every dimension; got {low} and {high}")
+    return low.tolist(), high.tolist()
 
 
 def checkpoint_payload(actor: MLPActor, **info: Any) -> dict[str, Any]:
@@ -112,6 +138,7 @@ def checkpoint_payload(actor: MLPActor, **info: Any) -> dict[str, Any]:
     return {
         "format": FORMAT, "obs_dim": actor.obs_dim, "act_dim": actor.act_dim, "hidden": list(actor.hidden),
         "activation": actor.activation, "obs_clip": actor.obs_clip, "obs_eps": actor.obs_eps,
+        "action_box": actor.action_box,
         "state_dict": {k: v.detach().cpu().clone() for k, v in actor.state_dict().items()}, "info": info,
     }
 
@@ -138,7 +165,7 @@ def load_actor(path: str | os.PathLike) -> tuple[MLPActor, dict[str, Any]]:
         raise ValueError(f"{str(path)!r} is not a herdsim actor checkpoint (format {found!r}, "
                          f"expected {FORMAT!r})")
     actor = MLPActor.for_weights(payload["obs_dim"], payload["act_dim"], payload["hidden"], payload["activation"],
-                                 payload["obs_clip"], payload["obs_eps"])
+                                 payload["obs_clip"], payload["obs_eps"], payload.get("action_box"))
     try:
         actor.load_state_dict(payload["state_dict"], strict=True)
     except RuntimeError as err:

@@ -12,9 +12,10 @@ is a YAML file in ``herdsim/scripts/conf/marl/`` (package data): the task (``agg
 ``track.yaml``), and herdsim's overrides of BenchMARL's own defaults (``experiment.yaml``, ``model.yaml``,
 ``mappo.yaml``, ``ippo.yaml``, ``masac.yaml``); the flags of :class:`Args` that are given override those.
 
-The policies are IndependentNormal (not TanhNormal), parameters shared over drones, behind a fixed
-observation normaliser: the deterministic actor (normaliser, Tanh MLP, the mean half of the last layer)
-is exactly a :class:`~herdsim.controllers.learned.MLPActor`. It is exported as a weights-only checkpoint
+The policies share their parameters over drones, behind a fixed observation normaliser; MAPPO and IPPO
+are IndependentNormal, MASAC TanhNormal (squashed into the action box). The deterministic actor
+(normaliser, Tanh MLP, the mean half of the last layer, for MASAC the squashing) is exactly a
+:class:`~herdsim.controllers.learned.MLPActor`. It is exported as a weights-only checkpoint
 that the harness (``learned:<path>``) runs, and evaluated there against ``shepherding`` and ``idle``.
 Drones that have left stay in BenchMARL's batch as zero observations with zero reward and ``done``
 set (BenchMARL has no per-agent mask); the world's episode ends at its time limit or with its last drone.

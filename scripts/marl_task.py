@@ -257,9 +257,9 @@ def build_experiment(args: Any, out: Path, callbacks: list[Callback] | None = No
 
 
 def export_actor(experiment: Experiment, group: str = GROUP):
-    """The deterministic actor of ``experiment`` (shared parameters, Tanh MLP, IndependentNormal) as an
-    :class:`~herdsim.controllers.learned.MLPActor`: the task's normaliser, the hidden layers, and the mean
-    (first) half of the output layer."""
+    """The deterministic actor of ``experiment`` (shared parameters, Tanh MLP, IndependentNormal or TanhNormal)
+    as an :class:`~herdsim.controllers.learned.MLPActor`: the task's normaliser, the hidden layers, the mean
+    (first) half of the output layer, and for TanhNormal the action box it squashes into."""
     from torchrl.modules import MultiAgentMLP
 
     from herdsim.controllers.learned import MLPActor
@@ -272,8 +272,12 @@ def export_actor(experiment: Experiment, group: str = GROUP):
     stats = experiment.task.statistics()
     mean, std = stats["observation"]
     clip = float(experiment.task.config["obs_clip"])
+    box = None
+    if experiment.algorithm_config.use_tanh_normal:
+        space = experiment.action_spec[group, "action"].space
+        box = (space.low.reshape(-1, act_dim)[0].tolist(), space.high.reshape(-1, act_dim)[0].tolist())
     actor = MLPActor.for_weights(layers[0].in_features, act_dim, [m.out_features for m in layers[:-1]], "tanh",
-                                 obs_clip=clip, obs_eps=0.0)
+                                 obs_clip=clip, obs_eps=0.0, action_box=box)
     with torch.no_grad():
         targets = actor.linear_layers
         for target, source in zip(targets[:-1], layers[:-1], strict=True):

@@ -133,6 +133,32 @@ def test_checkpoints_never_unpickle_objects(tmp_path):
         load_actor(tmp_path / "other.pt")
 
 
+def test_squashed_actor_stays_in_its_box_and_round_trips(tmp_path):
+    box = ([-4.0, -1.0], [4.0, 3.0])
+    actor = MLPActor(41, 2, (8,), action_box=box)
+    with torch.no_grad():
+        actor.linear_layers[-1].weight.mul_(1e3)  # saturate: the outputs press against the box
+    obs = torch.from_numpy(np.random.default_rng(1).normal(scale=5.0, size=(500, 41)).astype(np.float32))
+    with torch.no_grad():
+        act = actor(obs).numpy()
+        raw = actor.net(actor.normalise(obs)).numpy()
+    low, high = (np.array(b, dtype=np.float32) for b in box)
+    assert ((act >= low) & (act <= high)).all()
+    assert (act.min(axis=0) < low + 0.1).all() and (act.max(axis=0) > high - 0.1).all()  # reaches both ends
+    np.testing.assert_allclose(act, (high + low) / 2 + (high - low) / 2 * np.tanh(raw), rtol=1e-6, atol=1e-6)
+    save_actor(actor, tmp_path / "box.pt")
+    loaded, _ = load_actor(tmp_path / "box.pt")
+    assert loaded.action_box == ([-4.0, -1.0], [4.0, 3.0])
+    np.testing.assert_array_equal(load_policy(tmp_path / "box.pt")(obs.numpy()), act)
+
+
+@pytest.mark.parametrize("box, match", [(([-1.0], [1.0]), "needs 2 values"), (([1.0, 0.0], [0.0, 1.0]), "low < high"),
+                                        (([0.0, float("nan")], [1.0, 1.0]), "finite"), (3.0, "must be \\(low, high\\)")])
+def test_actor_refuses_a_bad_action_box(box, match):
+    with pytest.raises(ValueError, match=match):
+        MLPActor(41, 2, (8,), action_box=box)
+
+
 def test_team_episode_ends_for_everyone_on_a_loss_and_passes_the_env_reward():
     # a collision distance above the start spacing: drones collide on the first step
     close = TeamEpisode(HerdParallelEnv(n_drones=6, termination=TerminationParams(collision_distance=4.5)),
