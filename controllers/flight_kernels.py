@@ -245,6 +245,23 @@ def save_step_start(qpos, qvel, thrust, command, qpos0, qvel0, thrust0, command0
     return lowest_ahead(qpos, qvel, qpos_adr, dof_adr, horizon)
 
 
+@jit
+def crash_flags(qpos, qvel, xmat, qpos_adr, dof_adr, body_adr, airborne, min_height, out):
+    """``out`` ``(n,)`` bool: drones whose position or velocity is not finite, that are upside down (R₂₂ < 0), or
+    that have been airborne (``airborne`` ``(n,)`` bool) and are below ``min_height`` (m) now.
+
+    Args:
+        qpos, qvel: MuJoCo's ``data.qpos``, ``data.qvel``; xmat: ``data.xmat`` ``(nbody, 9)``.
+        qpos_adr, dof_adr, body_adr: ``(n,)`` each drone's free-joint qpos and dof addresses and body id.
+    """
+    for k in range(qpos_adr.shape[0]):
+        a, v = qpos_adr[k], dof_adr[k]
+        finite = True
+        for c in range(3):
+            finite = finite and math.isfinite(qpos[a + c]) and math.isfinite(qvel[v + c])
+        out[k] = (not finite) or xmat[body_adr[k], 8] < 0.0 or (airborne[k] and qpos[a + 2] < min_height)
+
+
 # --- attitude control and mixer -------------------------------------------------------------------------
 @jit
 def error_row(rdt, k, r, b):
@@ -403,7 +420,7 @@ def physics_step(xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t, thrust_des, comma
 
 
 # --- compilation ----------------------------------------------------------------------------------------
-FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, save_step_start, physics_step)
+FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, save_step_start, physics_step, crash_flags)
 """The kernels a flight calls every step (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -435,4 +452,6 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                     np.zeros((1, 4)), np.zeros((1, 4)), one, one, 1.0)
     physics_step(rot.copy(), np.zeros(6), np.zeros((1, 6)), one, one, rot.copy(), np.zeros(1), np.zeros((1, 4)),
                  np.zeros((1, 4)), np.ones((1, 4)), np.ones(1), np.zeros((1, 3)), p, True, 0.0, False)
+    crash_flags(np.zeros(7), np.zeros(6), rot.copy(), one, one, one, np.zeros(1, dtype=np.bool_), 0.0,
+                np.zeros(1, dtype=np.bool_))
     return time.perf_counter() - start

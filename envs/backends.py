@@ -285,8 +285,9 @@ class MuJoCoBackend:
         swarm, frozen = self.swarm, self._frozen
         try:  # frozen drones: motors cut (their commands count for nothing), zero commands for a calm stack
             if action_type == "acceleration":
-                acc = np.where(frozen[:, None], 0.0, action)
-                swarm.step_acceleration(acc, np.where(frozen, swarm.positions()[:, 2], z_ref))
+                if frozen.any():
+                    action, z_ref = np.where(frozen[:, None], 0.0, action), np.where(frozen, swarm.altitudes(), z_ref)
+                swarm.step_acceleration(action, z_ref)
             elif action_type == "attitude":
                 attitude = np.where(frozen[:, None], 0.0, action[:, :3])
                 swarm.step_attitude(attitude, np.where(frozen, 0.0, action[:, 3]))
@@ -296,18 +297,15 @@ class MuJoCoBackend:
                 raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
         except SimulationUnstable as err:
             return err.reason
-        self._airborne |= swarm.positions()[:, 2] > self.ground + self.AIRBORNE_HEIGHT
+        self._airborne |= swarm.altitudes() > self.ground + self.AIRBORNE_HEIGHT
         if self.wind is not None:
             self.wind.step()
             swarm.external_force = self.wind.force(swarm.velocities())
         return None
 
     def crashed(self) -> np.ndarray:
-        p, v = self.swarm.positions(), self.swarm.velocities()
-        finite = np.isfinite(p).all(axis=1) & np.isfinite(v).all(axis=1)
-        upside_down = self.swarm.rotation_matrices()[:, 2, 2] < 0.0
-        grounded = self._airborne & (p[:, 2] < self.ground + self.CRASH_HEIGHT)
-        return ~finite | upside_down | grounded
+        """Not finite, upside down, or back below ``CRASH_HEIGHT`` after having been airborne."""
+        return self.swarm.crash_flags(self._airborne, self.ground + self.CRASH_HEIGHT)
 
     def freeze(self, mask: np.ndarray) -> None:
         """Cut the motors of the drones in ``mask`` (they fall, as a failed drone of the flight mission)."""

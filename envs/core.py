@@ -421,9 +421,10 @@ class SwarmCore:
                                "reset them first (reset() or reset_worlds())")
         c, b, n = self.config, self.n_worlds, self.n
         action = self._checked_actions(actions)
-        if c.clip_actions:
-            np.clip(action, self.action_low, self.action_high, out=action)
-        action[~self._alive] = 0.0
+        if c.clip_actions:  # np.minimum/np.maximum: np.clip's dispatch costs more than both at this size
+            np.maximum(np.minimum(action, self.action_high, out=action), self.action_low, out=action)
+        if not self._alive.all():
+            action[~self._alive] = 0.0
         if c.action_type == "acceleration":
             gate = self.task.horizontal_gate(self.positions[..., 2], c.altitude, self.ground, t=self.time).reshape(-1)
             if not gate.all():
@@ -533,6 +534,8 @@ class SwarmCore:
         if arr.shape not in ((b, n, k), shape):
             raise ValueError(f"actions must have shape {shape}; got {arr.shape}")
         action = arr.reshape(b * n, k).astype(float)
+        if math.isfinite(action.sum()):  # one reduction: the common case (an overflowing sum is checked below)
+            return action
         bad = self._alive & ~np.isfinite(action).all(axis=1)
         if bad.any():
             names = [self._drone_name(i) for i in np.flatnonzero(bad)[:10]]
@@ -610,6 +613,8 @@ class SwarmCore:
         ``metrics_every`` steps, if the world has two drones or more; ``{}`` otherwise (new dicts each)."""
         every = self.config.metrics_every
         due = force | (self.steps[worlds] % every == 0) if every else force
+        if not due.any():
+            return [{} for _ in range(len(worlds))]
         due = due & (self.alive[worlds].sum(axis=1) >= 2)
         return [{"metrics": self.metrics(int(w))} if d else {} for w, d in zip(worlds.tolist(), due.tolist(),
                                                                              strict=True)]

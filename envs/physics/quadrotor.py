@@ -555,9 +555,22 @@ class QuadrotorSwarm:
         """``(n, 3)`` body-origin positions (m, world)."""
         return self._qpos[:, :3].copy()
 
+    def altitudes(self) -> np.ndarray:
+        """``(n,)`` body-origin heights z (m, world)."""
+        return self._qpos[:, 2].copy()
+
     def velocities(self) -> np.ndarray:
         """``(n, 3)`` linear velocities (m/s, world)."""
         return self._qvel[:, :3].copy()
+
+    def crash_flags(self, airborne: np.ndarray, min_height: float) -> np.ndarray:
+        """``(n,)`` bool: drones whose position or velocity is not finite, that are upside down, or that are
+        flagged in ``airborne`` ``(n,)`` bool and are now below ``min_height`` (m). One compiled call."""
+        qpos, qvel, xmat, _ = self._mj
+        out = np.empty(self.n, dtype=bool)
+        flight_kernels.crash_flags(qpos, qvel, xmat, self._qpos_index, self._dof_index, self._body_index,
+                                   np.ascontiguousarray(airborne, dtype=bool), float(min_height), out)
+        return out
 
     def quaternions(self) -> np.ndarray:
         """``(n, 4)`` body orientations, quaternions w-x-y-z."""
