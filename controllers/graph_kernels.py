@@ -520,7 +520,8 @@ def reward_terms_into(
         altitude_error: ``(B, n)``; alive, acted, terminated: ``(B, n)`` bool.
         p_c, v_c: ``(B, 2)`` each world's target centre and velocity.
         los_i, los_distance: line-of-sight edges over the ``B n`` nodes (nearest distances).
-        graph_i, graph_j: metric edges over the ``B n`` nodes (connected components).
+        graph_i, graph_j: metric edges over the ``B n`` nodes, each pair in both directions (connected
+            components; the direction with ``i < j`` is read).
         radius: ``(B,)`` each world's compact radius R (``tasks.compact_radius`` of its live drones).
         weights: ``(9,)`` term weights in ``REWARD_TERMS`` order.
         scales: ``(5,)`` d_safe, speed scale, altitude tolerance, a_max, r_s.
@@ -536,6 +537,8 @@ def reward_terms_into(
             nearest[los_i[e]] = los_distance[e]
     parent = np.arange(nodes)
     for e in range(graph_i.size):
+        if graph_i[e] > graph_j[e]:  # the metric graph holds each pair both ways: one is enough
+            continue
         ra, rb = _root(parent, graph_i[e]), _root(parent, graph_j[e])
         if ra != rb:
             parent[max(ra, rb)] = min(ra, rb)

@@ -206,7 +206,7 @@ class MuJoCoBackend:
         from dataclasses import replace
 
         from herdsim.envs.physics.disturbances import VehicleRandomization, WindConfig, WindField
-        from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm
+        from herdsim.envs.physics.quadrotor import FlightConfig, QuadrotorSwarm, SimulationUnstable
 
         check_range("MuJoCoBackend", "n", n, 2)
         check_range("MuJoCoBackend", "max_acceleration", max_acceleration, 0.0, low_open=True)
@@ -215,6 +215,7 @@ class MuJoCoBackend:
                              f"got {type(flight).__name__}")
         config = replace(flight or FlightConfig(), n_drones=int(n), control_dt=float(control_dt))
         self.swarm = QuadrotorSwarm(config)
+        self._unstable = SimulationUnstable  # imported with MuJoCo, on first use of this backend
         self.n, self.control_dt, self.max_acceleration = int(n), float(control_dt), float(max_acceleration)
         self.ground = self.swarm.rest_height
         self._frozen = np.zeros(self.n, dtype=bool)
@@ -280,8 +281,6 @@ class MuJoCoBackend:
         raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
 
     def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> str | None:
-        from herdsim.envs.physics.quadrotor import SimulationUnstable
-
         swarm, frozen = self.swarm, self._frozen
         try:  # frozen drones: motors cut (their commands count for nothing), zero commands for a calm stack
             if action_type == "acceleration":
@@ -295,7 +294,7 @@ class MuJoCoBackend:
                 swarm.step_rotor_thrusts(np.where(frozen[:, None], 0.0, action))
             else:
                 raise ValueError(f"unknown action_type {action_type!r}: choose one of {', '.join(ACTION_TYPES)}")
-        except SimulationUnstable as err:
+        except self._unstable as err:
             return err.reason
         self._airborne |= swarm.altitudes() > self.ground + self.AIRBORNE_HEIGHT
         if self.wind is not None:

@@ -152,8 +152,9 @@ def test_squashed_actor_stays_in_its_box_and_round_trips(tmp_path):
     np.testing.assert_array_equal(load_policy(tmp_path / "box.pt")(obs.numpy()), act)
 
 
-@pytest.mark.parametrize("box, match", [(([-1.0], [1.0]), "needs 2 values"), (([1.0, 0.0], [0.0, 1.0]), "low < high"),
-                                        (([0.0, float("nan")], [1.0, 1.0]), "finite"), (3.0, "must be \\(low, high\\)")])
+@pytest.mark.parametrize("box, match", [
+    (([-1.0], [1.0]), "needs 2 values"), (([1.0, 0.0], [0.0, 1.0]), "low < high"),
+    (([0.0, float("nan")], [1.0, 1.0]), "finite"), (3.0, "must be \\(low, high\\)")])
 def test_actor_refuses_a_bad_action_box(box, match):
     with pytest.raises(ValueError, match=match):
         MLPActor(41, 2, (8,), action_box=box)

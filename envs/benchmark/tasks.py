@@ -265,6 +265,12 @@ def compact_radius(n: int | np.ndarray, spacing: float) -> float | np.ndarray:
     return spacing * np.sqrt(np.maximum(n, 1) * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * spacing
 
 
+def _rows(x: object, dtype: type, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """``x`` as a C-contiguous array of ``dtype`` (reshaped to ``shape``): no copy where it already is one."""
+    a = np.asarray(x, dtype=dtype)
+    return np.ascontiguousarray(a if shape is None else a.reshape(shape))
+
+
 def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarray:
     """The weighted reward terms of every drone (zero for drones that did not act this step).
 
@@ -282,20 +288,18 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
     """
     alive = np.asarray(ctx.alive, dtype=bool)
     shape, n = alive.shape, alive.shape[-1]
-
-    def per_world(x: np.ndarray, dtype: type = float, tail: tuple[int, ...] = ()) -> np.ndarray:
-        return np.ascontiguousarray(np.asarray(x, dtype=dtype).reshape(-1, n, *tail))
-
-    p_c, v_c = (np.ascontiguousarray(np.asarray(x, dtype=float).reshape(-1, 2)) for x in ctx.target)
-    radius = np.asarray(compact_radius(alive.reshape(-1, n).sum(axis=1), 2.0 * params.safe_distance), dtype=float)
-    out = np.empty((len(REWARD_TERMS), alive.size // n, n))
+    worlds = alive.size // n
+    p_c, v_c = (_rows(x, float, (worlds, 2)) for x in ctx.target)
+    radius = np.asarray(compact_radius(alive.reshape(worlds, n).sum(axis=1), 2.0 * params.safe_distance), dtype=float)
+    out = np.empty((len(REWARD_TERMS), worlds, n))
     scales = np.array([params.safe_distance, params.speed_scale, params.altitude_tolerance, ctx.max_acceleration,
                        r_s], dtype=float)
-    reward_terms_into(per_world(ctx.positions, tail=(2,)), per_world(ctx.velocities, tail=(2,)),
-                      per_world(ctx.acceleration, tail=(2,)), per_world(ctx.altitude_error), per_world(alive, bool),
-                      per_world(ctx.acted, bool), per_world(ctx.terminated, bool), p_c, v_c, ctx.los.i,
-                      np.ascontiguousarray(ctx.los.distance), ctx.graph.i, ctx.graph.j, radius, params.weights, scales,
-                      out)
+    planar = (worlds, n, 2)
+    reward_terms_into(_rows(ctx.positions, float, planar), _rows(ctx.velocities, float, planar),
+                      _rows(ctx.acceleration, float, planar), _rows(ctx.altitude_error, float, (worlds, n)),
+                      alive.reshape(worlds, n), _rows(ctx.acted, bool, (worlds, n)),
+                      _rows(ctx.terminated, bool, (worlds, n)), p_c, v_c, ctx.los.i, _rows(ctx.los.distance, float),
+                      ctx.graph.i, ctx.graph.j, radius, params.weights, scales, out)
     return out.reshape(len(REWARD_TERMS), *shape)
 
 
