@@ -12,6 +12,7 @@ layer live above it (:mod:`herdsim.envs.swarm_env`). Units are world SI units; a
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -141,12 +142,18 @@ class PointMassBackend:
         return -high, high
 
     def apply(self, action: np.ndarray, action_type: str, z_ref: np.ndarray) -> None:
-        swarm = self._live()
-        swarm.step(np.where(self._frozen[:, None], 0.0, action))
-        self._z = np.where(self._frozen, self._z, z_ref)
+        swarm, frozen = self._live(), self._frozen
+        if frozen.any():
+            swarm.step(np.where(frozen[:, None], 0.0, action))
+            self._z = np.where(frozen, self._z, z_ref)
+        else:
+            swarm.step(action)
+            self._z = np.array(z_ref, dtype=float)
 
     def crashed(self) -> np.ndarray:
         swarm = self._live()
+        if math.isfinite(swarm.positions.sum() + swarm.velocities.sum()):  # one reduction: the common case
+            return np.zeros(self.n, dtype=bool)
         return ~(np.isfinite(swarm.positions).all(axis=1) & np.isfinite(swarm.velocities).all(axis=1))
 
     def freeze(self, mask: np.ndarray) -> None:

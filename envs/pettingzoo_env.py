@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import operator
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -24,6 +25,8 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 from herdsim.envs.benchmark.tasks import REWARD_TERMS, TERMINATION_CAUSES
 from herdsim.envs.core import CoreBackedEnv, SingleWorldCore
 from herdsim.envs.swarm_env import SwarmEnvConfig, check_seed
+
+_DTYPE = operator.attrgetter("dtype")
 
 VERSION = 0
 """Env version (the ``-v0`` of the Gymnasium ids); bump on any change to spaces, dynamics or rewards."""
@@ -200,7 +203,8 @@ class HerdParallelEnv(CoreBackedEnv, ParallelEnv):
             arr = None
         # a bool array among float ones would be upcast silently: only all-numeric arrays take the fast path
         if (arr is not None and arr.dtype.kind in "iuf" and arr.shape == (len(actions), k)
-                and all(type(v) is np.ndarray and v.dtype.kind in "iuf" for v in values)):
+                and set(map(type, values)) == {np.ndarray}
+                and all(d.kind in "iuf" for d in set(map(_DTYPE, values)))):  # C loops over the agents
             return arr
         for agent, value in actions.items():
             checked_action(agent, value, k, finite=False)

@@ -6,6 +6,8 @@ integrator of the core's point-mass backend).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from herdsim.controllers.base import SwarmState, as_state, check_range
@@ -50,8 +52,8 @@ class PointMassSwarm:
         u = np.asarray(accelerations, dtype=float)
         if u.shape != self.positions.shape:
             raise ValueError(f"accelerations must have shape {self.positions.shape}; got {u.shape}")
-        if not np.all(np.isfinite(u)):
+        if not math.isfinite(u.sum()) and not np.isfinite(u).all():  # one reduction first; a finite overflow passes
             raise ValueError("accelerations contain NaN or inf; the swarm state was left unchanged")
-        self.velocities += np.where(self.alive[:, None], u, 0.0) * self.dt
+        self.velocities += (u if self.alive.all() else np.where(self.alive[:, None], u, 0.0)) * self.dt
         self.positions += self.velocities * self.dt
         self.time += self.dt
