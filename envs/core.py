@@ -514,7 +514,8 @@ class SwarmCore:
 
     def _terminate(self, causes: dict[str, np.ndarray]) -> np.ndarray:
         """Take the drones of ``causes`` out of the episode; returns ``(B n,)`` bool, those terminated now."""
-        terminated = np.logical_or.reduce([causes[cause] for cause in TERMINATION_CAUSES])
+        crash, collision, outside, failure = (causes[cause] for cause in TERMINATION_CAUSES)
+        terminated = crash | collision | outside | failure
         if terminated.any():
             self._alive &= ~terminated
             self._failed |= causes["failure"]
