@@ -218,6 +218,30 @@ def test_altitude_hold_and_converter_kernel_equals_oracle(n, seed, name):
     assert ahead == pytest.approx(qpos[qpos_adr + 2].min() + min(qvel[dof_adr + 2].min(), 0.0) * 0.04, rel=0, abs=TOL)
 
 
+@settings(max_examples=40, deadline=None)
+@given(n=SIZES, seed=SEEDS)
+def test_crash_flags_equal_the_numpy_test(n, seed):
+    rng = np.random.default_rng(seed)
+    qpos_adr = 7 * rng.permutation(n + 1)[:n].astype(np.int64)
+    dof_adr = 6 * rng.permutation(n + 1)[:n].astype(np.int64)
+    body_adr = rng.permutation(n + 1)[:n].astype(np.int64)
+    qpos, qvel = rng.normal(0.0, 1.0, 7 * (n + 1)), rng.normal(0.0, 3.0, 6 * (n + 1))
+    qpos[qpos_adr + 2] = rng.uniform(-0.5, 2.0, n)  # around the crash height
+    xmat = rotations(rng, n + 1).reshape(n + 1, 9)  # uniform: about half upside down
+    for values, adr, width in ((qpos, qpos_adr, 3), (qvel, dof_adr, 3)):
+        bad = rng.random(n) < 0.1
+        values[adr[bad] + rng.integers(0, width, bad.sum())] = rng.choice([np.nan, np.inf, -np.inf], bad.sum())
+    xmat[body_adr[rng.random(n) < 0.05], 8] = np.nan  # NaN attitude: not "upside down" (as the numpy test)
+    airborne = rng.random(n) < 0.5
+    out = np.empty(n, dtype=bool)
+    fk.crash_flags(qpos, qvel, xmat, qpos_adr, dof_adr, body_adr, airborne, 0.3, out)
+    p, v = qpos[qpos_adr[:, None] + np.arange(3)], qvel[dof_adr[:, None] + np.arange(3)]
+    expected = oracle.crash_flags(p, v, xmat[body_adr].reshape(n, 3, 3), airborne, 0.3)
+    np.testing.assert_array_equal(out, expected)
+    if n > 100:
+        assert 0 < expected.sum() < n  # both outcomes drawn
+
+
 def oracle_control_step(swarm: QuadrotorSwarm, data: mujoco.MjData, state: dict, acc_xy: np.ndarray,
                         z_ref: np.ndarray) -> None:
     """The old numpy control step (altitude hold, converter, attitude loop, lag, wrench) on ``data``."""

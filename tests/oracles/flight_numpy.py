@@ -301,3 +301,10 @@ def physics_step(mixer: AttitudeMixer | None, rot_d_t: np.ndarray, rot: np.ndarr
     if external is not None:
         force += external
     return xfrc.reshape(n, 6)
+
+
+def crash_flags(p: np.ndarray, v: np.ndarray, rot: np.ndarray, airborne: np.ndarray, min_height: float) -> np.ndarray:
+    """The MuJoCo backend's old numpy crash test: ``(n,)`` bool, position or velocity ``(n, 3)`` not finite,
+    upside down (``rot`` ``(n, 3, 3)``, R₂₂ < 0), or ``airborne`` and below ``min_height``."""
+    finite = np.isfinite(p).all(axis=1) & np.isfinite(v).all(axis=1)
+    return ~finite | (rot[:, 2, 2] < 0.0) | (airborne & (p[:, 2] < min_height))
