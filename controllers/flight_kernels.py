@@ -32,6 +32,7 @@ has to compile from scratch.
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from collections.abc import Callable
@@ -419,8 +420,26 @@ def physics_step(xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t, thrust_des, comma
         xfrc[b, 5] = r6 * mx + r7 * my + r8 * mz
 
 
+@jit
+def physics_substeps(integrate, refresh, model, data, substeps, xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t,
+                     thrust_des, command, thrust, rotor_gain, alpha, external, p, attitude, drag, use_external):
+    """``substeps`` physics steps of one control step in one call: :func:`physics_step`, then MuJoCo's
+    ``integrate(model, data)`` and ``refresh(model, data)`` (``mj_step2`` and ``mj_step1``; RK4: ``mj_step`` and
+    ``mj_kinematics``), C functions of the MuJoCo library called with the addresses of ``mjModel`` and ``mjData``.
+    The other arguments are :func:`physics_step`'s; ``xmat``, ``qvel`` and ``xfrc`` view that ``mjData``."""
+    for _ in range(substeps):
+        physics_step(xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t, thrust_des, command, thrust, rotor_gain, alpha,
+                     external, p, attitude, drag, use_external)
+        integrate(model, data)
+        refresh(model, data)
+
+
 # --- compilation ----------------------------------------------------------------------------------------
-FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, save_step_start, physics_step, crash_flags)
+_NO_C_STEP = ctypes.CFUNCTYPE(None, ctypes.c_ssize_t, ctypes.c_ssize_t)(lambda model, data: None)
+"""A C function of MuJoCo's ``(model, data)`` type (as numba types it) for compiling :func:`physics_substeps`
+without a model (called zero times)."""
+
+FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, save_step_start, physics_step, crash_flags, physics_substeps)
 """The kernels a flight calls every step (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -454,4 +473,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                  np.zeros((1, 4)), np.ones((1, 4)), np.ones(1), np.zeros((1, 3)), p, True, 0.0, False)
     crash_flags(np.zeros(7), np.zeros(6), rot.copy(), one, one, one, np.zeros(1, dtype=np.bool_), 0.0,
                 np.zeros(1, dtype=np.bool_))
+    physics_substeps(_NO_C_STEP, _NO_C_STEP, 0, 0, 0, rot.copy(), np.zeros(6), np.zeros((1, 6)), one, one, rot.copy(),
+                     np.zeros(1), np.zeros((1, 4)), np.zeros((1, 4)), np.ones((1, 4)), np.ones(1), np.zeros((1, 3)), p,
+                     True, 0.0, False)
     return time.perf_counter() - start

@@ -19,7 +19,9 @@ reset restores state and never rebuilds. Drones collide with the floor only (nev
 * control rate: altitude PD ``a_z = k_pz (z_ref - z) - k_dz v_z`` and the converter (``"geometric"`` or
   ``"paper"``, :mod:`herdsim.controllers.converter`) give ``R_d`` and the collective thrust T;
 * physics rate, with R and Ω re-read each step, one compiled call for all drones
-  (:func:`herdsim.controllers.flight_kernels.physics_step`): geometric attitude control + mixer -> rotor
+  (:func:`herdsim.controllers.flight_kernels.physics_step`; the control step's physics steps, MuJoCo's
+  integration included, are one call, ``physics_substeps``, through :func:`mujoco_c_functions`): geometric
+  attitude control + mixer -> rotor
   commands; first-order motor lag ``f += α (f_cmd - f)``, ``α = 1 - exp(-dt/τ)``; body wrench
   ``[Σf, Mx, My, Σ ±k_m f]`` rotated to the world frame and written into the drones' rows of
   ``data.xfrc_applied``; optional linear drag ``-c v``. The control-rate part is one call too
@@ -55,7 +57,9 @@ parameters, argument checks and the instability guard (a fault-free flight is un
 from __future__ import annotations
 
 import copy
+import ctypes
 import functools
+import glob
 import hashlib
 import importlib.metadata
 import logging
@@ -95,6 +99,27 @@ DRONE_PREFIX = "drone_{}/"
 
 KEYFRAME_SPACING = 2.0
 """Grid spacing (m) of the drones in the composed scene's ``hover`` keyframe."""
+
+@functools.cache
+def mujoco_c_functions() -> dict[str, ctypes._CFuncPtr]:
+    """``mj_step``, ``mj_step1``, ``mj_step2`` and ``mj_kinematics`` of the MuJoCo library the ``mujoco`` package
+    loaded, as ctypes functions of ``(mjModel address, mjData address)`` (``MjModel._address``) that a numba
+    kernel calls (:func:`herdsim.controllers.flight_kernels.physics_substeps`: the physics steps of a control
+    step without returning to Python). ``RuntimeError`` where the package holds no MuJoCo library."""
+    folder = os.path.dirname(mujoco.__file__)
+    found = sorted(p for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll")
+                   for p in glob.glob(os.path.join(folder, pattern)))
+    if not found:
+        raise RuntimeError(f"no MuJoCo library (libmujoco.so*, libmujoco*.dylib or mujoco*.dll) in {folder}: "
+                           "herdsim calls MuJoCo's C functions from its flight kernels; reinstall mujoco from PyPI")
+    library = ctypes.CDLL(found[0])  # the file the bindings loaded: the same library, not a second copy
+    functions = {}
+    for name in ("mj_step", "mj_step1", "mj_step2", "mj_kinematics"):
+        function = getattr(library, name)
+        function.argtypes, function.restype = [ctypes.c_ssize_t, ctypes.c_ssize_t], None  # two pointers
+        functions[name] = function
+    return functions
+
 
 CONTACT_MARGIN = 0.05
 """Floor contacts are computed only while some drone may reach the floor within two control steps (m).
@@ -540,8 +565,9 @@ class QuadrotorSwarm:
         self._saved = (np.zeros(m.nq), np.zeros(m.nv), np.zeros((n, 4)), np.zeros((n, 4)))
         # Euler/implicitfast: mj_step2 then mj_step1, so xmat always matches qpos between steps; RK4 cannot
         # be split, so it steps whole and refreshes the kinematics after.
-        self._integrate = ((mujoco.mj_step, mujoco.mj_kinematics) if c.integrator == "rk4"
-                           else (mujoco.mj_step2, mujoco.mj_step1))
+        mj = mujoco_c_functions()
+        self._integrate = ((mj["mj_step"], mj["mj_kinematics"]) if c.integrator == "rk4"
+                           else (mj["mj_step2"], mj["mj_step1"]))
         self._contacts_on = True
         self.reset(m.key("hover").qpos.reshape(n, 7)[:, :3])
 
@@ -808,15 +834,11 @@ class QuadrotorSwarm:
             self._dof_index, 2.0 * self.control_dt))
         time0 = d.time
         integrate, refresh = self._integrate
-        step = flight_kernels.physics_step
         external = self._no_external if self._external is None else self._external
-        args = (xmat, qvel, xfrc, self._body_index, self._dof_index, self._rot_d_t_rows, self._thrust_des,
-                self._command, self._thrust, self._rotor_gain, self._alpha, external, self._params, attitude,
-                self._gains[2], self._external is not None)
-        for _ in range(self.n_substeps):
-            step(*args)
-            integrate(m, d)
-            refresh(m, d)
+        flight_kernels.physics_substeps(
+            integrate, refresh, m._address, d._address, self.n_substeps, xmat, qvel, xfrc, self._body_index,
+            self._dof_index, self._rot_d_t_rows, self._thrust_des, self._command, self._thrust, self._rotor_gain,
+            self._alpha, external, self._params, attitude, self._gains[2], self._external is not None)
         warnings, (i, j, k) = self._warnings, self._divergence
         if warnings[i] | warnings[j] | warnings[k]:
             self._restore(time0)
