@@ -268,3 +268,35 @@ def test_timestep():
     assert np.abs(coarse[..., :3] - fine[..., :3]).max() < 0.25
     assert np.abs(coarse[..., 3:] - fine[..., 3:]).max() < 0.05
     assert np.ptp(fine[:, :, 0]) > 50.0  # it did fly far
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_physics_substeps_call_mujoco_as_the_python_bindings_do(integrator):
+    """The compiled control step calls MuJoCo's C functions through ctypes (``mujoco_c_functions``): the same
+    flight as the flight kernel plus the bindings' own ``mj_step2``/``mj_step1`` (RK4: ``mj_step``,
+    ``mj_kinematics``) stepped from Python, bit for bit, over a manoeuvre that tilts the drones."""
+    from herdsim.controllers import flight_kernels as fk
+
+    swarm = QuadrotorSwarm(FlightConfig(n_drones=4, integrator=integrator))
+    model, data = swarm.model, mujoco.MjData(swarm.model)
+    mujoco.mj_copyData(data, model, swarm.data)
+    integrate, refresh = ((mujoco.mj_step, mujoco.mj_kinematics) if integrator == "rk4"
+                          else (mujoco.mj_step2, mujoco.mj_step1))
+    thrust, command = swarm._thrust.copy(), swarm._command.copy()
+    acc = np.array([[3.0, -1.0], [-2.0, 2.5], [0.0, 4.0], [1.0, 1.0]])
+    z_ref = swarm.positions()[:, 2] + 1.0
+    for _ in range(25):
+        swarm.step_acceleration(acc, z_ref)
+        rot_d_t, thrust_des = np.empty((4, 9)), np.empty(4)  # the same control-rate kernel on the copy
+        fk.altitude_hold_convert(data.qpos, data.qvel, swarm._qpos_index, swarm._dof_index, acc, z_ref, np.zeros(4),
+                                 swarm._nominal_mass, *swarm._gains[:2], quadrotor.GRAVITY, swarm._tan_tilt,
+                                 swarm._mode, rot_d_t, thrust_des)
+        for _ in range(swarm.n_substeps):
+            fk.physics_step(data.xmat, data.qvel, data.xfrc_applied, swarm._body_index, swarm._dof_index, rot_d_t,
+                            thrust_des, command, thrust, swarm._rotor_gain, swarm._alpha, swarm._no_external,
+                            swarm._params, True, swarm._gains[2], False)
+            integrate(model, data)
+            refresh(model, data)
+    np.testing.assert_array_equal(swarm.data.qpos, data.qpos)
+    np.testing.assert_array_equal(swarm.data.qvel, data.qvel)
+    assert np.abs(swarm.velocities()[:, :2]).max() > 1.0  # it did fly (not a hover that hides an error)

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import copy
 import ctypes
+import ctypes.util
 import functools
 import glob
 import hashlib
@@ -109,10 +110,18 @@ def mujoco_c_functions() -> dict[str, ctypes._CFuncPtr]:
     folder = os.path.dirname(mujoco.__file__)
     found = sorted(p for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll")
                    for p in glob.glob(os.path.join(folder, pattern)))
-    if not found:
-        raise RuntimeError(f"no MuJoCo library (libmujoco.so*, libmujoco*.dylib or mujoco*.dll) in {folder}: "
-                           "herdsim calls MuJoCo's C functions from its flight kernels; reinstall mujoco from PyPI")
-    library = ctypes.CDLL(found[0])  # the file the bindings loaded: the same library, not a second copy
+    path = found[0] if found else ctypes.util.find_library("mujoco")  # a wheel ships it beside the bindings
+    if path is None:
+        raise RuntimeError(f"no MuJoCo library (libmujoco.so*, libmujoco*.dylib or mujoco*.dll) in {folder} or on "
+                           "the library path: herdsim calls MuJoCo's C functions from its flight kernels; install "
+                           "mujoco from PyPI (pip install mujoco)")
+    library = ctypes.CDLL(path)  # the file the bindings loaded: the same library, not a second copy
+    library.mj_versionString.restype = ctypes.c_char_p
+    version = library.mj_versionString().decode()
+    if version != mujoco.mj_versionString():
+        raise RuntimeError(f"the MuJoCo library at {path} is version {version}, the mujoco package's bindings "
+                           f"{mujoco.mj_versionString()}: herdsim's flight kernels need the bindings' own library; "
+                           "reinstall mujoco (pip install --force-reinstall mujoco)")
     functions = {}
     for name in ("mj_step", "mj_step1", "mj_step2", "mj_kinematics"):
         function = getattr(library, name)
