@@ -93,6 +93,9 @@ class Args:
     gae_lambda: float = field(default=0.95, metadata={"help": "GAE λ"})
     clip_range: float = field(default=0.2, metadata={"help": "PPO clip ε"})
     ent_coef: float = field(default=0.0, metadata={"help": "entropy bonus weight"})
+    alive_bonus: float | None = field(default=None, metadata={
+        "help": "weight of the training reward's alive term (RewardParams.alive, default 1.0); at or above the "
+                "penalty weights' sum (4.1) no live drone's step reward is negative, so leaving never pays"})
     log_std_init: float = field(default=0.0, metadata={
         "help": "initial log standard deviation of the Gaussian actions (m/s²)"})
     max_minutes: float | None = field(default=None, metadata={"help": "stop training after this wall time"})
@@ -117,6 +120,8 @@ class Args:
         check_range("Args", "lr_floor", self.lr_floor, 0.0, 1.0)
         check_range("Args", "curve_seeds", self.curve_seeds, 0)
         check_range("Args", "episode_seconds", self.episode_seconds, 0.0, low_open=True)
+        if self.alive_bonus is not None:
+            check_range("Args", "alive_bonus", self.alive_bonus, 0.0)
         from herdsim.envs.swarm_env import SwarmEnvConfig
 
         for n in {*self.sizes, *self.eval_sizes}:  # the env's own bounds (sizes, episode length), before training
@@ -261,8 +266,11 @@ class TeamEpisode(BaseParallelWrapper):
 
 def make_vec_env(n: int, copies: int, seeds: list[int], args: Args):
     """``copies`` swarms of ``n`` drones as one SB3 VecEnv with ``n × copies`` slots (not normalised)."""
+    from herdsim.envs.benchmark.tasks import RewardParams
+
+    rewards = {} if args.alive_bonus is None else {"rewards": RewardParams(alive=args.alive_bonus)}
     return sb3_vec_env(copies, seeds=seeds, team=args.team_episode, backend="pointmass",
-                       task="aggregate", n_drones=n, episode_seconds=args.episode_seconds)
+                       task="aggregate", n_drones=n, episode_seconds=args.episode_seconds, **rewards)
 
 
 def sb3_vec_env(copies: int, *, seed: int = 0, seeds: list[int] | None = None, team: bool = False,

@@ -33,6 +33,7 @@ from herdsim.scripts.train import (  # noqa: E402
     Args,
     TeamEpisode,
     command_line,
+    make_vec_env,
     save_actor,
     train,
 )
@@ -158,6 +159,33 @@ def test_squashed_actor_stays_in_its_box_and_round_trips(tmp_path):
 def test_actor_refuses_a_bad_action_box(box, match):
     with pytest.raises(ValueError, match=match):
         MLPActor(41, 2, (8,), action_box=box)
+
+
+def test_alive_bonus_keeps_every_live_step_reward_non_negative():
+    """``--alive-bonus 4.1`` (the penalty weights' sum): random drones, which collide and leave, never earn a
+    negative step reward while they live on; with the default bonus of 1 they do (so the check can fail)."""
+    rng = np.random.default_rng(0)
+
+    def rewards(alive_bonus):
+        args = Args(sizes=(10,), agents=20, episode_seconds=4.0, alive_bonus=alive_bonus)
+        vec = make_vec_env(10, 2, [0, 1], args)
+        vec.reset()
+        live, lost = [], 0
+        for _ in range(200):
+            _, reward, done, _ = vec.step(rng.uniform(-4.0, 4.0, (20, 2)).astype(np.float32))
+            done = np.asarray(done, dtype=bool)
+            live.append(reward[~done])
+            lost += int(done.sum())
+        vec.close()
+        return np.concatenate(live), lost
+
+    boosted, lost = rewards(4.1)
+    assert lost > 0  # drones did leave (their last step is the penalised one, left out above)
+    assert boosted.min() >= -1e-9
+    default, _ = rewards(None)
+    assert default.min() < -0.5
+    with pytest.raises(ValueError, match="alive_bonus"):
+        Args(alive_bonus=-1.0)
 
 
 def test_team_episode_ends_for_everyone_on_a_loss_and_passes_the_env_reward():
