@@ -28,7 +28,11 @@ for n = 20 at d_safe = 1.5 m):
 - ``termination``: −1 on the step a drone terminates (crash, collision or leaving the arena).
 - ``alive``: +1 on every step a drone acts and does not terminate (Gymnasium's ``healthy_reward``). The
   penalties are ≤ 0, so without it a drone that leaves early stops paying them: at γ = 0.99 colliding at once
-  (−10) was worth more than living on (−25 for the shepherding scheme, −60 standing still).
+  (−10) was worth more than living on (−25 for the shepherding scheme, −60 standing still). At +1 a policy
+  whose mean step reward is below −0.1 (random drones: −0.48) still gains by leaving (at γ = 0.99 living on is
+  worth about 100 steps of it, leaving −10); an alive weight at the penalty weights' sum (4.1) makes every live
+  step's reward ≥ 0, so leaving never pays (``herdsim train --alive-bonus`` sets it for training; the score,
+  computed from the metrics, does not change).
 
 The optimum of the sum is the score's optimum: one connected group packed as tightly as d_safe allows
 around the target centre, at even spacing, at rest (or at the reference velocity), with no drone lost; and
