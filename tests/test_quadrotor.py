@@ -300,3 +300,19 @@ def test_physics_substeps_call_mujoco_as_the_python_bindings_do(integrator):
     np.testing.assert_array_equal(swarm.data.qpos, data.qpos)
     np.testing.assert_array_equal(swarm.data.qvel, data.qvel)
     assert np.abs(swarm.velocities()[:, :2]).max() > 1.0  # it did fly (not a hover that hides an error)
+
+
+def test_swarm_pickles_and_flies_on_as_the_original():
+    """Vector envs send swarms to worker processes: a pickled swarm (the flight kernels' C functions are looked
+    up by name, not held) flies on bit for bit as the original."""
+    import pickle
+
+    swarm = QuadrotorSwarm(FlightConfig(n_drones=3))
+    acc, z_ref = np.array([[1.0, 0.0], [0.0, -2.0], [0.5, 0.5]]), swarm.positions()[:, 2] + 0.5
+    swarm.step_acceleration(acc, z_ref)
+    twin = pickle.loads(pickle.dumps(swarm))
+    for s in (swarm, twin):
+        for _ in range(10):
+            s.step_acceleration(acc, z_ref)
+    np.testing.assert_array_equal(twin.data.qpos, swarm.data.qpos)
+    assert np.abs(swarm.velocities()[:, :2]).max() > 0.1

@@ -501,7 +501,7 @@ class QuadrotorSwarm:
         self.config = c = config or FlightConfig()
         self.n = n = c.n_drones
         self.model = m = copy.copy(build_model(n, c))
-        self.data = d = mujoco.MjData(m)
+        self.data = mujoco.MjData(m)
         self.control_dt = c.control_dt
         self.physics_dt = c.physics_dt
         self.n_substeps = c.n_substeps
@@ -549,14 +549,10 @@ class QuadrotorSwarm:
         flight_kernels.warm_up(progress_line)  # compiles (first run: seconds, and says so) or loads the cached kernels
         self._contact_bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
-        # Views into MjData (fixed buffers, never reallocated) and preallocated work arrays.
-        self._qpos = d.qpos[q0:q0 + 7 * n].reshape(n, 7)
-        self._qvel = d.qvel[v0:v0 + 6 * n].reshape(n, 6)
-        self._xmat = d.xmat[b0:b0 + n].reshape(n, 3, 3)
-        self._omega = self._qvel[:, 3:]
-        self._mj = (d.qpos, d.qvel, d.xmat, d.xfrc_applied)  # whole MjData arrays, as the kernels index them
+        # Preallocated work arrays, and views into MjData (fixed buffers, never reallocated): _bind_views.
+        self._first = (q0, v0, b0)
         self._rot_d_t = np.zeros((n, 3, 3))
-        self._rot_d_t_rows = self._rot_d_t.reshape(n, 9)  # the same buffer, row-major R_dᵀ per drone
+        self._bind_views()
         self._thrust_des = np.zeros(n)
         self._command = np.zeros((n, 4))
         self._thrust = np.zeros((n, 4))
@@ -569,16 +565,37 @@ class QuadrotorSwarm:
         self._rotor_gain = np.ones((n, 4))  # thrust scale with cut motors zeroed
         self._addresses = {mujoco.mjtWarning.mjWARN_BADQPOS: (q0, 7), mujoco.mjtWarning.mjWARN_BADQVEL: (v0, 6),
                            mujoco.mjtWarning.mjWARN_BADQACC: (v0, 6)}  # warning -> (first address, per drone)
-        self._warnings = d.warning.number  # live view of MuJoCo's warning counters
         self._divergence = tuple(int(w) for w in DIVERGENCE_WARNINGS)
         self._saved = (np.zeros(m.nq), np.zeros(m.nv), np.zeros((n, 4)), np.zeros((n, 4)))
         # Euler/implicitfast: mj_step2 then mj_step1, so xmat always matches qpos between steps; RK4 cannot
         # be split, so it steps whole and refreshes the kinematics after.
-        mj = mujoco_c_functions()
-        self._integrate = ((mj["mj_step"], mj["mj_kinematics"]) if c.integrator == "rk4"
-                           else (mj["mj_step2"], mj["mj_step1"]))
+        # names, not the ctypes functions themselves: a swarm must pickle (vector envs send it to processes)
+        self._integrate = ("mj_step", "mj_kinematics") if c.integrator == "rk4" else ("mj_step2", "mj_step1")
         self._contacts_on = True
         self.reset(m.key("hover").qpos.reshape(n, 7)[:, :3])
+
+    def _bind_views(self) -> None:
+        """The arrays that view ``data`` (the drones' qpos, qvel and xmat rows, the whole arrays the kernels
+        index, MuJoCo's warning counters) and the row-major view of ``R_dᵀ``."""
+        d, n, (q0, v0, b0) = self.data, self.n, self._first
+        self._qpos = d.qpos[q0:q0 + 7 * n].reshape(n, 7)
+        self._qvel = d.qvel[v0:v0 + 6 * n].reshape(n, 6)
+        self._xmat = d.xmat[b0:b0 + n].reshape(n, 3, 3)
+        self._omega = self._qvel[:, 3:]
+        self._mj = (d.qpos, d.qvel, d.xmat, d.xfrc_applied)  # whole MjData arrays, as the kernels index them
+        self._rot_d_t_rows = self._rot_d_t.reshape(n, 9)  # the same buffer, row-major R_dᵀ per drone
+        self._warnings = d.warning.number  # live view of MuJoCo's warning counters
+
+    _VIEWS = ("_qpos", "_qvel", "_xmat", "_omega", "_mj", "_rot_d_t_rows", "_warnings")
+
+    def __getstate__(self) -> dict:
+        """Pickled without the views (pickle would copy them apart from ``data``); :meth:`__setstate__` binds
+        them to the unpickled ``data`` again."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     # --- state -----------------------------------------------------------------------------------------
     @property
@@ -842,7 +859,8 @@ class QuadrotorSwarm:
             qpos, qvel, self._thrust, self._command, qpos0, qvel0, thrust0, command0, self._qpos_index,
             self._dof_index, 2.0 * self.control_dt))
         time0 = d.time
-        integrate, refresh = self._integrate
+        mj = mujoco_c_functions()
+        integrate, refresh = mj[self._integrate[0]], mj[self._integrate[1]]
         external = self._no_external if self._external is None else self._external
         flight_kernels.physics_substeps(
             integrate, refresh, m._address, d._address, self.n_substeps, xmat, qvel, xfrc, self._body_index,
