@@ -301,7 +301,7 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
     planar = (worlds, n, 2)
     reward_terms_into(_rows(ctx.positions, float, planar), _rows(ctx.velocities, float, planar),
                       _rows(ctx.acceleration, float, planar), _rows(ctx.altitude_error, float, (worlds, n)),
-                      alive.reshape(worlds, n), _rows(ctx.acted, bool, (worlds, n)),
+                      _rows(alive, bool, (worlds, n)), _rows(ctx.acted, bool, (worlds, n)),
                       _rows(ctx.terminated, bool, (worlds, n)), p_c, v_c, ctx.los.i, _rows(ctx.los.distance, float),
                       ctx.graph.i, ctx.graph.j, radius, params.weights, scales, out)
     return out.reshape(len(REWARD_TERMS), *shape)
