@@ -569,8 +569,8 @@ class QuadrotorSwarm:
         self._saved = (np.zeros(m.nq), np.zeros(m.nv), np.zeros((n, 4)), np.zeros((n, 4)))
         # Euler/implicitfast: mj_step2 then mj_step1, so xmat always matches qpos between steps; RK4 cannot
         # be split, so it steps whole and refreshes the kinematics after.
-        # names, not the ctypes functions themselves: a swarm must pickle (vector envs send it to processes)
-        self._integrate = ("mj_step", "mj_kinematics") if c.integrator == "rk4" else ("mj_step2", "mj_step1")
+        self._integrate_names = ("mj_step", "mj_kinematics") if c.integrator == "rk4" else ("mj_step2", "mj_step1")
+        self._bind_integrator()
         self._contacts_on = True
         self.reset(m.key("hover").qpos.reshape(n, 7)[:, :3])
 
@@ -586,16 +586,24 @@ class QuadrotorSwarm:
         self._rot_d_t_rows = self._rot_d_t.reshape(n, 9)  # the same buffer, row-major R_dᵀ per drone
         self._warnings = d.warning.number  # live view of MuJoCo's warning counters
 
-    _VIEWS = ("_qpos", "_qvel", "_xmat", "_omega", "_mj", "_rot_d_t_rows", "_warnings")
+    def _bind_integrator(self) -> None:
+        """``(integrate, refresh)``: MuJoCo's C functions of :attr:`_integrate_names` (ctypes objects, which do
+        not pickle)."""
+        mj = mujoco_c_functions()
+        self._integrate = tuple(mj[name] for name in self._integrate_names)
+
+    _UNPICKLED = ("_qpos", "_qvel", "_xmat", "_omega", "_mj", "_rot_d_t_rows", "_warnings", "_integrate")
 
     def __getstate__(self) -> dict:
-        """Pickled without the views (pickle would copy them apart from ``data``); :meth:`__setstate__` binds
-        them to the unpickled ``data`` again."""
-        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+        """Pickled without the views (pickle would copy them apart from ``data``) and the C functions;
+        :meth:`__setstate__` binds them to the unpickled ``data`` and the loaded library again (a vector env
+        sends its swarm to worker processes)."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._bind_views()
+        self._bind_integrator()
 
     # --- state -----------------------------------------------------------------------------------------
     @property
@@ -859,8 +867,7 @@ class QuadrotorSwarm:
             qpos, qvel, self._thrust, self._command, qpos0, qvel0, thrust0, command0, self._qpos_index,
             self._dof_index, 2.0 * self.control_dt))
         time0 = d.time
-        mj = mujoco_c_functions()
-        integrate, refresh = mj[self._integrate[0]], mj[self._integrate[1]]
+        integrate, refresh = self._integrate
         external = self._no_external if self._external is None else self._external
         flight_kernels.physics_substeps(
             integrate, refresh, m._address, d._address, self.n_substeps, xmat, qvel, xfrc, self._body_index,
