@@ -303,8 +303,8 @@ def test_physics_substeps_call_mujoco_as_the_python_bindings_do(integrator):
 
 
 def test_swarm_pickles_and_flies_on_as_the_original():
-    """Vector envs send swarms to worker processes: a pickled swarm (the flight kernels' C functions are looked
-    up by name, not held) flies on bit for bit as the original."""
+    """Vector envs send swarms to worker processes: a pickled swarm (its MjData views and MuJoCo C functions
+    bound again on unpickling) flies on bit for bit as the original."""
     import pickle
 
     swarm = QuadrotorSwarm(FlightConfig(n_drones=3))
