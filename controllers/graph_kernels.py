@@ -14,8 +14,9 @@ then the strict ``‖p_j − p_i‖ < r`` of eq. 2 on the square root.
 the edge list (the numpy protocol matrix it replaced is the oracle in ``tests/oracles/negotiation_numpy.py``),
 :func:`line_of_sight_edges` and :func:`fill_observations` give the sectors, roles and observations,
 :func:`shepherding_on_observations` is the shepherding law read from the drones' observations and
-:func:`reward_terms_into` the reward terms, :func:`termination_flags` the terminations (numpy versions:
-``tests/oracles/policy_numpy.py``, ``graph_numpy.py``, ``reward_numpy.py``, ``termination_numpy.py``).
+:func:`reward_terms_into` the reward terms, :func:`termination_flags` the terminations and
+:func:`sample_references_into` the built-in references (numpy versions: ``tests/oracles/policy_numpy.py``,
+``graph_numpy.py``, ``reward_numpy.py``, ``termination_numpy.py``, ``reference_numpy.py``).
 
 :func:`swarm_control_step` is a whole control step of the batched core after the physics (metric graph,
 terminations, the survivors' graph, negotiation, line of sight, observations) in one call. Composed one
@@ -456,6 +457,57 @@ def shepherding_on_observations(
         out[i, 1] = uy
 
 
+REFERENCE_ROW = 13
+"""Width of a compiled reference's parameter row: kind, delay, d, two ``(3,)`` vectors, four scalars."""
+REFERENCE_LINE, REFERENCE_STRAIGHT_THEN_CIRCLE, REFERENCE_TO_TARGET = 1.0, 2.0, 3.0
+"""Kinds of compiled reference (``row[0]``): ``scenarios.StraightLine``, ``StraightThenCircle``, ``ToTarget``."""
+
+
+@numba.njit(cache=True, nogil=True)
+def sample_references_into(
+    table: np.ndarray, times: np.ndarray, position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
+) -> None:
+    """``(p_t, v_t, a_t)`` of one built-in reference per world at each time (``herdsim.envs.benchmark.scenarios``).
+
+    Args:
+        table: ``(B, REFERENCE_ROW)`` one row per world: ``[kind, delay, d, a (3), b (3), s0..s3]``;
+            the reference is sampled at ``t − delay`` (``Delayed``). Line: ``a`` start, ``b`` velocity.
+            Straight then circle: ``a`` start, ``b`` circle centre, ``s0..s3`` speed, straight time, radius,
+            ω. To target: ``a`` start, ``b`` velocity while moving, ``s0`` arrival time.
+        times: ``(T, B)`` s.
+        position, velocity, acceleration: ``(T, B, d)`` float64 outputs, metres, m/s, m/s².
+    """
+    steps, worlds = times.shape
+    for w in range(worlds):
+        kind, delay, d = table[w, 0], table[w, 1], int(table[w, 2])
+        for s in range(steps):
+            t = times[s, w] - delay
+            for k in range(d):
+                a, b = table[w, 3 + k], table[w, 6 + k]
+                ex, ey = (1.0 if k == 0 else 0.0), (1.0 if k == 1 else 0.0)
+                if kind == REFERENCE_LINE:
+                    position[s, w, k] = a + t * b
+                    velocity[s, w, k] = b
+                    acceleration[s, w, k] = 0.0
+                elif kind == REFERENCE_STRAIGHT_THEN_CIRCLE:
+                    speed, straight, radius, omega = table[w, 9], table[w, 10], table[w, 11], table[w, 12]
+                    if t < straight:
+                        position[s, w, k] = a + speed * t * ex
+                        velocity[s, w, k] = speed * ex + 0.0 * t
+                        acceleration[s, w, k] = 0.0
+                    else:
+                        theta = omega * max(t - straight, 0.0)
+                        sin, cos = math.sin(theta), math.cos(theta)
+                        position[s, w, k] = b + radius * (sin * ex - cos * ey)
+                        velocity[s, w, k] = speed * (cos * ex + sin * ey)
+                        acceleration[s, w, k] = speed * omega * (cos * ey - sin * ex)
+                else:  # REFERENCE_TO_TARGET
+                    arrival = table[w, 9]
+                    position[s, w, k] = a + b * min(max(t, 0.0), arrival)
+                    velocity[s, w, k] = b * (1.0 if 0.0 <= t < arrival else 0.0)
+                    acceleration[s, w, k] = 0.0
+
+
 @numba.njit(cache=True, nogil=True)
 def termination_flags(
     i: np.ndarray, j: np.ndarray, distance: np.ndarray, positions: np.ndarray, altitude: np.ndarray,
@@ -510,26 +562,25 @@ def _root(parent: np.ndarray, a: int) -> int:
 def reward_terms_into(
     positions: np.ndarray, velocities: np.ndarray, acceleration: np.ndarray, altitude_error: np.ndarray,
     alive: np.ndarray, acted: np.ndarray, terminated: np.ndarray, p_c: np.ndarray, v_c: np.ndarray,
-    los_i: np.ndarray, los_distance: np.ndarray, graph_i: np.ndarray, graph_j: np.ndarray, radius: np.ndarray,
-    weights: np.ndarray, scales: np.ndarray, out: np.ndarray,
+    los_i: np.ndarray, los_distance: np.ndarray, graph_i: np.ndarray, graph_j: np.ndarray, weights: np.ndarray,
+    safe: float, speed: float, tolerance: float, a_max: float, r_s: float, out: np.ndarray,
 ) -> None:
     """The weighted reward terms of every drone of every world (``herdsim.envs.benchmark.tasks``), into ``out``.
 
     Args:
-        positions, velocities, acceleration: ``(B, n, 2)`` swarm units.
+        positions, velocities, acceleration: ``(B, n, 2)`` swarm units (any strides: the core passes views).
         altitude_error: ``(B, n)``; alive, acted, terminated: ``(B, n)`` bool.
         p_c, v_c: ``(B, 2)`` each world's target centre and velocity.
         los_i, los_distance: line-of-sight edges over the ``B n`` nodes (nearest distances).
         graph_i, graph_j: metric edges over the ``B n`` nodes, each pair in both directions (connected
             components; the direction with ``i < j`` is read).
-        radius: ``(B,)`` each world's compact radius R (``tasks.compact_radius`` of its live drones).
-        weights: ``(9,)`` term weights in ``REWARD_TERMS`` order.
-        scales: ``(5,)`` d_safe, speed scale, altitude tolerance, a_max, r_s.
-        out: ``(9, B, n)`` float64, written for drones that acted (0 otherwise): ``−weight · penalty`` for the
-            seven penalties and the termination, ``+weight`` for ``alive`` unless the drone terminated.
+        weights: ``(10,)`` term weights in ``REWARD_TERMS`` order.
+        safe, speed, tolerance, a_max, r_s: d_safe, the speed scale, the altitude tolerance, a_max and r_s.
+            Each world's compact radius R is ``tasks.compact_radius`` of its live drones at spacing 2 d_safe.
+        out: ``(10, B, n)`` float64, written for drones that acted (0 otherwise): ``−weight · penalty`` for the
+            eight penalties and the termination, ``+weight`` for ``alive`` unless the drone terminated.
     """
     worlds, n = alive.shape
-    safe, speed, tolerance, a_max, r_s = scales[0], scales[1], scales[2], scales[3], scales[4]
     nodes = worlds * n
     nearest = np.full(nodes, r_s)
     for e in range(los_i.size):
@@ -548,31 +599,38 @@ def reward_terms_into(
     for w in range(worlds):
         count = 0
         total = 0.0
+        mean_vx, mean_vy = 0.0, 0.0
         for a in range(n):
             if alive[w, a]:
                 count += 1
                 total += nearest[w * n + a]
+                mean_vx += velocities[w, a, 0]
+                mean_vy += velocities[w, a, 1]
         live = max(count, 1)
+        radius = 2.0 * safe * math.sqrt(live * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * (2.0 * safe)
         mean_nearest = total / live if count > 0 else r_s
+        dx, dy = mean_vx / live - v_c[w, 0], mean_vy / live - v_c[w, 1]
+        drift = math.sqrt(dx * dx + dy * dy) / speed if count > 0 else 0.0
         for a in range(n):
             node = w * n + a
             gx, gy = positions[w, a, 0] - p_c[w, 0], positions[w, a, 1] - p_c[w, 1]
             sx, sy = velocities[w, a, 0] - v_c[w, 0], velocities[w, a, 1] - v_c[w, 1]
             ax, ay = acceleration[w, a, 0], acceleration[w, a, 1]
             penalty = (
-                math.sqrt(gx * gx + gy * gy) / (2.0 * radius[w]),
+                math.sqrt(gx * gx + gy * gy) / (2.0 * radius),
                 1.0 - nearest[node] / safe,
                 abs(nearest[node] - mean_nearest) / safe,
                 math.sqrt(sx * sx + sy * sy) / speed,
+                drift,
                 (ax * ax + ay * ay) / (a_max * a_max),
                 1.0 - size[_root(parent, node)] / live,
                 abs(altitude_error[w, a]) / tolerance,
             )
             scale = 1.0 if acted[w, a] else 0.0
-            for k in range(7):
+            for k in range(8):
                 out[k, w, a] = min(max(penalty[k], 0.0), 1.0) * (-weights[k] * scale)
-            out[7, w, a] = (1.0 if terminated[w, a] else 0.0) * (-weights[7] * scale)
-            out[8, w, a] = (0.0 if terminated[w, a] else 1.0) * (weights[8] * scale)
+            out[8, w, a] = (1.0 if terminated[w, a] else 0.0) * (-weights[8] * scale)
+            out[9, w, a] = (0.0 if terminated[w, a] else 1.0) * (weights[9] * scale)
 
 
 TWO_PI = 2.0 * math.pi
@@ -836,7 +894,7 @@ def swarm_control_step(
 
 GRAPH_KERNELS = (dense_world_edges, cell_world_edges, world_edges, negotiation_substeps, negotiation_coefficients,
                  reference_forcing_into, termination_flags, shepherding_on_observations, line_of_sight_edges,
-                 fill_observations, reward_terms_into, swarm_control_step)
+                 fill_observations, reward_terms_into, sample_references_into, swarm_control_step)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -861,9 +919,11 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                                 np.zeros((1, 2), dtype=np.float32))
     line_of_sight_edges(one, x, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_), one.copy())
     flags = np.ones(1, dtype=np.bool_)
-    reward_terms_into(np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1, 2)), np.zeros((1, 1)), flags[None],
-                      flags[None], flags[None], x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(1), np.ones(9),
-                      np.ones(5), np.zeros((9, 1, 1)))
+    planar = np.zeros((1, 1, 3))[..., :2]  # the core's positions and velocities: strided views
+    reward_terms_into(planar, planar, np.zeros((1, 1, 2)), np.zeros((1, 1)), flags[None], flags[None], flags[None],
+                      x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(10), 1.0, 1.0, 1.0, 1.0, 1.0,
+                      np.zeros((10, 1, 1)))
+    sample_references_into(np.zeros((1, REFERENCE_ROW)), np.zeros((1, 1)), *(np.zeros((1, 1, 0)),) * 3)
     fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, one, np.zeros((0, 2)),
                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     negotiation_coefficients(one, flags, True, 1.0, 1.0, rows.copy(), rows.copy(), rows.copy(), rows.copy())

@@ -50,7 +50,7 @@ from herdsim.controllers.base import SwarmState
 from herdsim.controllers.comms import LossyNegotiator
 from herdsim.controllers.graph import NeighbourGraph, line_of_sight, world_metric_graph
 from herdsim.controllers.graph_kernels import swarm_control_step
-from herdsim.controllers.negotiation import Negotiator, VirtualCentre, reference_samples
+from herdsim.controllers.negotiation import Negotiator, VirtualCentre
 from herdsim.controllers.observation_layout import OBS_LIMIT, ObservationLayout, build_observations
 from herdsim.controllers.policies import SwarmView
 from herdsim.controllers.sensing import SensingModel
@@ -227,6 +227,7 @@ class SwarmCore:
         """``(n_worlds,)`` each world's episode time, s."""
         self._alive = np.zeros(m, dtype=bool)
         self._fail_time = np.full(m, np.inf)
+        self._z_ref = np.zeros(m)
         self._failed = np.zeros(m, dtype=bool)
         self._positions = np.zeros((m, 3))
         self._velocities = np.zeros((m, 3))
@@ -431,7 +432,7 @@ class SwarmCore:
                 action[~gate] = 0.0
             if c.scale != 1.0:
                 action *= c.scale
-        z_ref = self.task.altitude_reference(self.time, self.episodes, c.altitude).reshape(-1)
+        z_ref = self._z_ref  # at self.time: the last _altitude_error (the last step's end, or the reset) computed it
         velocity_before = self._velocities[:, :2]
         unstable = self.backend.apply(action, c.action_type, z_ref * c.scale)
         if unstable is not None:
@@ -493,7 +494,7 @@ class SwarmCore:
         c, b, n, negotiator = self.config, self.n_worlds, self.n, self.negotiator
         params, centre, tracking = negotiator.params, negotiator.centre, negotiator.reference is not None
         if tracking:
-            samples = reference_samples(negotiator.reference, np.repeat(self.time, n), self.dt, params.substeps)
+            samples = negotiator.reference.substep_samples(self.time, self.dt, params.substeps)
             informed = np.ascontiguousarray(negotiator.informed, dtype=bool)
         else:
             samples, informed = (NO_REFERENCE,) * 3, np.zeros(b * n, dtype=bool)
@@ -578,9 +579,9 @@ class SwarmCore:
             self._velocities /= scale
 
     def _altitude_error(self) -> np.ndarray:
-        """``(n_worlds · n,)`` z − z_ref."""
-        z_ref = self.task.altitude_reference(self.time, self.episodes, self.config.altitude)
-        return self._positions[:, 2] - z_ref.reshape(-1)
+        """``(n_worlds · n,)`` z − z_ref at the current time (z_ref kept for the next step's altitude hold)."""
+        self._z_ref = self.task.altitude_reference(self.time, self.episodes, self.config.altitude).reshape(-1)
+        return self._positions[:, 2] - self._z_ref
 
     def _observe(self, graph: NeighbourGraph, altitude_error: np.ndarray) -> np.ndarray:
         """Negotiate over ``graph`` from t to t + dt, find roles, build ``(n_worlds, n, obs_dim)`` observations."""

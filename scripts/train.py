@@ -95,7 +95,14 @@ class Args:
     ent_coef: float = field(default=0.0, metadata={"help": "entropy bonus weight"})
     alive_bonus: float | None = field(default=None, metadata={
         "help": "weight of the training reward's alive term (RewardParams.alive, default 1.0); at or above the "
-                "penalty weights' sum (4.1) no live drone's step reward is negative, so leaving never pays"})
+                "penalty weights' sum (4.1 plus any --drift-weight) no live drone's step reward is negative, so "
+                "leaving never pays"})
+    drift_weight: float | None = field(default=None, metadata={
+        "help": "weight of the training reward's drift team term (RewardParams.drift, default 0: the live "
+                "drones' mean velocity against the target's; at 0.5 it did not keep PPO's swarms in place)"})
+    speed_scale: float | None = field(default=None, metadata={
+        "help": "velocity error at which the training reward's alignment and drift terms saturate, m/s "
+                "(RewardParams.speed_scale, default 2.0; beyond it a faster swarm pays no more)"})
     log_std_init: float = field(default=0.0, metadata={
         "help": "initial log standard deviation of the Gaussian actions (m/s²)"})
     max_minutes: float | None = field(default=None, metadata={"help": "stop training after this wall time"})
@@ -120,8 +127,11 @@ class Args:
         check_range("Args", "lr_floor", self.lr_floor, 0.0, 1.0)
         check_range("Args", "curve_seeds", self.curve_seeds, 0)
         check_range("Args", "episode_seconds", self.episode_seconds, 0.0, low_open=True)
-        if self.alive_bonus is not None:
-            check_range("Args", "alive_bonus", self.alive_bonus, 0.0)
+        for name in ("alive_bonus", "drift_weight"):
+            if getattr(self, name) is not None:
+                check_range("Args", name, getattr(self, name), 0.0)
+        if self.speed_scale is not None:
+            check_range("Args", "speed_scale", self.speed_scale, 0.0, low_open=True)
         from herdsim.envs.swarm_env import SwarmEnvConfig
 
         for n in {*self.sizes, *self.eval_sizes}:  # the env's own bounds (sizes, episode length), before training
@@ -264,13 +274,20 @@ class TeamEpisode(BaseParallelWrapper):
         return out_obs, out_rew, out_term, out_trunc, out_info
 
 
-def make_vec_env(n: int, copies: int, seeds: list[int], args: Args):
-    """``copies`` swarms of ``n`` drones as one SB3 VecEnv with ``n × copies`` slots (not normalised)."""
+def training_rewards(args: Args) -> dict[str, Any]:
+    """``{"rewards": RewardParams(...)}`` with ``--alive-bonus``, ``--drift-weight`` and ``--speed-scale`` set, or
+    ``{}`` (the env's default reward)."""
     from herdsim.envs.benchmark.tasks import RewardParams
 
-    rewards = {} if args.alive_bonus is None else {"rewards": RewardParams(alive=args.alive_bonus)}
+    given = (("alive", args.alive_bonus), ("drift", args.drift_weight), ("speed_scale", args.speed_scale))
+    weights = {name: value for name, value in given if value is not None}
+    return {"rewards": RewardParams(**weights)} if weights else {}
+
+
+def make_vec_env(n: int, copies: int, seeds: list[int], args: Args):
+    """``copies`` swarms of ``n`` drones as one SB3 VecEnv with ``n × copies`` slots (not normalised)."""
     return sb3_vec_env(copies, seeds=seeds, team=args.team_episode, backend="pointmass",
-                       task="aggregate", n_drones=n, episode_seconds=args.episode_seconds, **rewards)
+                       task="aggregate", n_drones=n, episode_seconds=args.episode_seconds, **training_rewards(args))
 
 
 def sb3_vec_env(copies: int, *, seed: int = 0, seeds: list[int] | None = None, team: bool = False,

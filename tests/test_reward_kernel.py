@@ -36,7 +36,7 @@ def _context(rng: np.random.Generator, worlds: int, n: int, spread: float) -> St
        spread=st.sampled_from([3.0, 15.0, 60.0]))
 def test_kernel_equals_the_numpy_terms(seed, worlds, n, spread):
     ctx = _context(np.random.default_rng(seed), worlds, n, spread)
-    params = RewardParams(separation=2.0, altitude=0.3)
+    params = RewardParams(separation=2.0, altitude=0.3, drift=0.5)  # every term on
     np.testing.assert_allclose(reward_terms(ctx, params, R_S), oracle.reward_terms(ctx, params, R_S), rtol=0,
                                atol=1e-10)
 

@@ -192,13 +192,15 @@ def _lattice(spacing: float) -> np.ndarray:
     return spacing * np.column_stack([q + 0.5 * r, r * math.sqrt(3) / 2])
 
 
-def _team_terms(positions: np.ndarray) -> dict[str, float]:
+def _team_terms(positions: np.ndarray, velocities: np.ndarray | None = None,
+                params: RewardParams | None = None) -> dict[str, float]:
     n = positions.shape[0]
     graph = metric_graph(positions, 8.4)
     zero = np.zeros((n, 2))
-    ctx = StepContext(positions, zero, zero, np.zeros(n), graph, graph, np.ones(n, bool), np.ones(n, bool),
-                      np.zeros(n, bool), (positions.mean(axis=0), np.zeros(2)), 4.0)
-    terms = reward_terms(ctx, RewardParams(), 8.4)
+    ctx = StepContext(positions, zero if velocities is None else velocities, zero, np.zeros(n), graph, graph,
+                      np.ones(n, bool), np.ones(n, bool), np.zeros(n, bool), (positions.mean(axis=0), np.zeros(2)),
+                      4.0)
+    terms = reward_terms(ctx, params or RewardParams(), 8.4)
     return dict(zip(REWARD_TERMS, terms.mean(axis=1), strict=True))
 
 
@@ -212,6 +214,25 @@ def test_cohesion_keeps_pulling_until_the_swarm_is_compact():
     assert tight["uniformity"] == pytest.approx(0.0, abs=1e-12)  # a perfect lattice is perfectly uniform
     jittered = _lattice(1.8) + np.random.default_rng(0).normal(0.0, 0.2, (19, 2))
     assert _team_terms(jittered)["uniformity"] < -0.01
+
+
+def test_drift_charges_a_swarm_flying_away_together_not_one_gathering():
+    """The aggregate target is the group's own centroid, so cohesion cannot see the whole swarm leaving; the
+    drift term does: 1 m/s of common velocity costs half its weight (scale 2 m/s), 2 m/s or more the full
+    weight, while drones converging on the centroid at up to 2 m/s (v̄ = 0) pay nothing."""
+    layout = _lattice(1.8)
+    weight = 0.5  # herdsim train --drift-weight 0.5 (the default is 0: off)
+    params = RewardParams(drift=weight)
+    inward = -layout / np.maximum(np.linalg.norm(layout, axis=1, keepdims=True), 1e-9)  # unit vectors to the centre
+    inward[np.linalg.norm(layout, axis=1) < 1e-9] = 0.0
+    gathering = _team_terms(layout, 2.0 * (inward - inward.mean(axis=0)), params)
+    assert gathering["drift"] == pytest.approx(0.0, abs=1e-12)
+    assert gathering["alignment"] < -0.01  # the per-drone velocity term still sees the motion
+    for speed, cost in ((1.0, 0.5 * weight), (2.0, weight), (13.0, weight)):
+        away = _team_terms(layout, np.tile([speed * 0.6, speed * 0.8], (len(layout), 1)), params)
+        assert away["drift"] == pytest.approx(-cost)
+        assert away["cohesion"] == gathering["cohesion"]  # the group's centroid moves with it: cohesion is blind
+    assert _team_terms(layout, np.tile([1.2, 1.6], (len(layout), 1)))["drift"] == 0.0  # off by default
 
 
 def test_standing_still_is_clearly_worse_than_aggregating(rows):

@@ -23,7 +23,7 @@ from herdsim.controllers.learned import (  # noqa: E402
     load_policy,
     shipped_path,
 )
-from herdsim.envs.benchmark.tasks import TerminationParams  # noqa: E402
+from herdsim.envs.benchmark.tasks import RewardParams, TerminationParams  # noqa: E402
 from herdsim.envs.core import SingleWorldCore  # noqa: E402
 from herdsim.envs.pettingzoo_env import HerdParallelEnv  # noqa: E402
 from herdsim.envs.swarm_env import SwarmEnvConfig  # noqa: E402
@@ -36,6 +36,7 @@ from herdsim.scripts.train import (  # noqa: E402
     make_vec_env,
     save_actor,
     train,
+    training_rewards,
 )
 
 
@@ -186,6 +187,17 @@ def test_alive_bonus_keeps_every_live_step_reward_non_negative():
     assert default.min() < -0.5
     with pytest.raises(ValueError, match="alive_bonus"):
         Args(alive_bonus=-1.0)
+
+
+def test_reward_flags_set_the_training_reward_weights():
+    assert training_rewards(Args()) == {}
+    rewards = training_rewards(Args(alive_bonus=4.6, drift_weight=0.5, speed_scale=20.0))["rewards"]
+    assert (rewards.alive, rewards.drift, rewards.speed_scale) == (4.6, 0.5, 20.0)
+    assert rewards.cohesion == RewardParams().cohesion  # the others keep their defaults
+    with pytest.raises(ValueError, match="drift_weight"):
+        Args(drift_weight=-0.5)
+    with pytest.raises(ValueError, match="speed_scale"):
+        Args(speed_scale=0.0)
 
 
 def test_team_episode_ends_for_everyone_on_a_loss_and_passes_the_env_reward():

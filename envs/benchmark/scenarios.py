@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +23,13 @@ from scipy.spatial import cKDTree
 
 from herdsim.controllers.base import PAPER, Reference, ReferenceSample, SwarmState, as_state, check_range
 from herdsim.controllers.graph import connected_components, metric_graph
+from herdsim.controllers.graph_kernels import (
+    REFERENCE_LINE,
+    REFERENCE_ROW,
+    REFERENCE_STRAIGHT_THEN_CIRCLE,
+    REFERENCE_TO_TARGET,
+    sample_references_into,
+)
 
 INFORMED_FRACTION = 0.2
 """Fraction of robots that know the reference in the tracking example (PAPER §5.2)."""
@@ -46,8 +53,54 @@ def _axes(d: int) -> tuple[np.ndarray, np.ndarray]:
     return eye[0], eye[1]
 
 
+def _kernel_row(kind: float, d: int, a: np.ndarray, b: np.ndarray, *scalars: float) -> np.ndarray:
+    """A read-only ``(REFERENCE_ROW,)`` row of :func:`~herdsim.controllers.graph_kernels.sample_references_into`."""
+    row = np.zeros(REFERENCE_ROW)
+    row[0], row[2] = kind, d
+    row[3:3 + d], row[6:6 + d] = a, b
+    row[9:9 + len(scalars)] = scalars
+    row.setflags(write=False)
+    return row
+
+
+def reference_table(references: Sequence[Reference]) -> np.ndarray | None:
+    """``(len(references), REFERENCE_ROW)`` the compiled rows of ``references``, or None if one has none (a
+    user's reference, a ``Delayed`` of a ``Delayed``) or their dimensions differ."""
+    rows = [getattr(ref, "kernel_row", None) for ref in references]
+    if not rows or any(row is None for row in rows) or len({row[2] for row in rows}) > 1:
+        return None
+    return np.stack(rows)
+
+
+def sample_reference_table(table: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(T, B, d)`` position, velocity and acceleration of the ``(B, REFERENCE_ROW)`` references of
+    ``table`` (:func:`reference_table`) at ``(T, B)`` times, one compiled call."""
+    times = np.ascontiguousarray(times, dtype=float)
+    shape = (*times.shape, int(table[0, 2]))
+    out = np.empty((3, *shape))
+    sample_references_into(table, times, out[0], out[1], out[2])
+    return out[0], out[1], out[2]
+
+
+class CompiledReference:
+    """A built-in reference, sampled by the compiled kernel from its ``kernel_row`` (one formula for the
+    Python calls and the batched core's; the numpy formulas it replaced are ``tests/oracles/reference_numpy.py``).
+    Takes a scalar time (``(d,)`` arrays) or an array of times (``(..., d)``)."""
+
+    vectorized = True
+
+    kernel_row: np.ndarray
+
+    def __call__(self, t: float | np.ndarray) -> ReferenceSample:
+        """Sample at time ``t`` (s; scalar → ``(d,)`` arrays, ``(T,)`` → ``(T, d)``)."""
+        times = np.asarray(t, dtype=float)
+        position, velocity, acceleration = sample_reference_table(self.kernel_row[None], times.reshape(-1, 1))
+        shape = (*times.shape, position.shape[-1])
+        return ReferenceSample(position.reshape(shape), velocity.reshape(shape), acceleration.reshape(shape))
+
+
 @dataclass(frozen=True, eq=False)
-class StraightLine:
+class StraightLine(CompiledReference):
     """Constant-velocity reference ``p_t(t) = start + velocity·t``.
 
     Attributes:
@@ -66,15 +119,13 @@ class StraightLine:
         if self.start.shape != self.velocity.shape:
             raise ValueError("StraightLine.start and .velocity must have the same dimension")
 
-    def __call__(self, t: float | np.ndarray) -> ReferenceSample:
-        """Sample at time ``t`` (s; scalar → ``(d,)`` arrays, ``(T,)`` → ``(T, d)``)."""
-        tt = np.asarray(t, dtype=float)[..., None]
-        velocity = np.broadcast_to(self.velocity, tt.shape[:-1] + self.velocity.shape).copy()
-        return ReferenceSample(self.start + tt * self.velocity, velocity, np.zeros_like(velocity))
+    @functools.cached_property
+    def kernel_row(self) -> np.ndarray:
+        return _kernel_row(REFERENCE_LINE, self.start.shape[0], self.start, self.velocity)
 
 
 @dataclass(frozen=True, eq=False)
-class StraightThenCircle:
+class StraightThenCircle(CompiledReference):
     """The tracking reference of SPEC §8: straight along +x, then a counter-clockwise circle.
 
     For ``t < straight_time`` the point moves at ``speed`` along +x from ``start``; afterwards it turns
@@ -113,27 +164,14 @@ class StraightThenCircle:
         ex, ey = _axes(self.start.shape[0])
         return self.start + self.speed * self.straight_time * ex + self.radius * ey
 
-    def __call__(self, t: float | np.ndarray) -> ReferenceSample:
-        """Sample at time ``t`` (s; scalar → ``(d,)`` arrays, ``(T,)`` → ``(T, d)``)."""
-        ex, ey = _axes(self.start.shape[0])
-        tt = np.asarray(t, dtype=float)[..., None]
-        on_line = tt < self.straight_time
-        theta = self.omega * np.maximum(tt - self.straight_time, 0.0)
-        sin, cos = np.sin(theta), np.cos(theta)
-        p_line = self.start + self.speed * tt * ex
-        p_circle = self.circle_centre + self.radius * (sin * ex - cos * ey)
-        v_line = self.speed * ex + 0.0 * tt
-        v_circle = self.speed * (cos * ex + sin * ey)
-        a_circle = self.speed * self.omega * (cos * ey - sin * ex)
-        return ReferenceSample(
-            np.where(on_line, p_line, p_circle),
-            np.where(on_line, v_line, v_circle),
-            np.where(on_line, 0.0, a_circle),
-        )
+    @functools.cached_property
+    def kernel_row(self) -> np.ndarray:
+        return _kernel_row(REFERENCE_STRAIGHT_THEN_CIRCLE, self.start.shape[0], self.start, self.circle_centre,
+                           self.speed, self.straight_time, self.radius, self.omega)
 
 
 @dataclass(frozen=True, eq=False)
-class ToTarget:
+class ToTarget(CompiledReference):
     """Move from ``start`` to ``target`` at constant ``speed``, then hold (the flight mission, SPEC §8).
 
     Velocity steps from 0 to ``speed`` at t = 0 and back to 0 on arrival; the reported acceleration is
@@ -169,13 +207,9 @@ class ToTarget:
         arrival = self.arrival_time
         return (self.target - self.start) / arrival if arrival > 0 else np.zeros_like(self.start)
 
-    def __call__(self, t: float | np.ndarray) -> ReferenceSample:
-        """Sample at time ``t`` (s; scalar → ``(d,)`` arrays, ``(T,)`` → ``(T, d)``)."""
-        tt = np.asarray(t, dtype=float)[..., None]
-        arrival, direction = self.arrival_time, self._velocity
-        travelled = np.minimum(np.maximum(tt, 0.0), arrival)
-        velocity = direction * ((tt >= 0.0) & (tt < arrival))
-        return ReferenceSample(self.start + direction * travelled, velocity, np.zeros_like(velocity))
+    @functools.cached_property
+    def kernel_row(self) -> np.ndarray:
+        return _kernel_row(REFERENCE_TO_TARGET, self.start.shape[0], self.start, self._velocity, self.arrival_time)
 
 
 def _unit_vectors(rng: np.random.Generator, k: int, d: int) -> np.ndarray:
@@ -698,5 +732,19 @@ class Delayed:
         """Takes a ``(T,)`` array of times when the shifted reference does."""
         return bool(getattr(self.reference, "vectorized", False))
 
+    @functools.cached_property
+    def kernel_row(self) -> np.ndarray | None:
+        """The shifted reference's compiled row with this delay, or None (a user's reference, or a delay of a
+        delay: ``(t − t0) − t1`` is not ``t − (t0 + t1)`` in floating point)."""
+        inner = getattr(self.reference, "kernel_row", None)
+        if inner is None or inner[1] != 0.0:
+            return None
+        row = inner.copy()
+        row[1] = self.t0
+        row.setflags(write=False)
+        return row
+
     def __call__(self, t: float | np.ndarray) -> ReferenceSample:
+        if self.kernel_row is not None:
+            return CompiledReference.__call__(self, t)
         return self.reference(np.asarray(t, dtype=float) - self.t0)

@@ -8,7 +8,7 @@ the world is ``scale`` times larger), horizontal vectors are ``(n, 2)``.
     episode = task.episode(rng, n=10, scenario=None, r_s=8.4, altitude=20.0, ground=0.0)
     terms = reward_terms(context, RewardParams(), r_s=8.4)  # (len(REWARD_TERMS), n) weighted terms; sum = reward
 
-Reward terms: seven penalties, each a weight times a value in [-1, 0], the termination penalty and an
+Reward terms: eight penalties, each a weight times a value in [-1, 0], the termination penalty and an
 ``alive`` bonus, so a step's reward lies in [-Σ penalty weights, alive]. Every term is a dimensionless ratio
 with its scale written beside it; R = :func:`compact_radius` of the live drones at 2 d_safe spacing (8.5 m
 for n = 20 at d_safe = 1.5 m):
@@ -22,6 +22,13 @@ for n = 20 at d_safe = 1.5 m):
   team mean is the uniformity metric M1 over d_safe, the same ratio as the normalised score's uniformity
   term (:mod:`herdsim.envs.benchmark.score`).
 - ``alignment``: −min(1, ‖v_i − v_c‖/speed_scale), v_c the target velocity (0 when aggregating).
+- ``drift``: −min(1, ‖v̄ − v_c‖/speed_scale), v̄ the mean velocity of the live drones (a team term, the same
+  for every drone of a world). On ``aggregate`` the target centre is the group's own centroid, so without it
+  nothing held the group in place: PPO actors that flew the whole swarm out of the arena together, at
+  13–33 m/s, paid at most ``alignment``'s 0.05 per drone-step, and the arena's edge was 10–25 s away, far
+  beyond γ = 0.99's 2 s horizon. Drones converging on each other leave v̄ unchanged, so it does not tax
+  aggregating. Its weight is 0 by default (``herdsim train --drift-weight`` sets it): at 0.5, with or without
+  an alive bonus of 4.6, PPO's training swarms still lost nearly every drone (README, stop 21).
 - ``effort``: −min(1, ‖a_i‖²/a_max²), a_i the realised horizontal acceleration over the step.
 - ``connectivity``: |component of i|/n_live − 1 (0 while the swarm is one connected group).
 - ``altitude``: −min(1, |z_i − z_ref,i|/altitude_tolerance) (always 0 on the point-mass backend).
@@ -42,7 +49,8 @@ cost 12.5 (0.25 per step at 1 m/s), more than the ≈ 6 that being 1 m nearer th
 standing still (−59.7) and PPO learned to stand still. At 0.05 (as ``effort``) the scheme's is −44.6.
 Measured as ``return / steps`` of ``herdsim bench --policies idle random shepherding --sizes 20 --seeds 0-4``
 (point masses, 30 s ``aggregate`` episodes; the mean per-step team reward, ``alive`` included): idle
-+0.40, random −0.48, shepherding +0.75. With ``alignment`` 0.5 and no ``alive`` term the same runs gave
++0.40, random −0.48, shepherding +0.75 (with ``drift`` at 0.5: +0.40, −0.54, +0.74). With ``alignment`` 0.5
+and no ``alive`` term the same runs gave
 −0.60, −1.54 and −0.29 (and, before cohesion pulled all the way in, −0.16, −1.21 and −0.07).
 """
 
@@ -57,6 +65,7 @@ import numpy as np
 from herdsim.controllers.base import Reference, ReferenceSample, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
 from herdsim.controllers.graph_kernels import reward_terms_into, termination_flags
+from herdsim.controllers.negotiation import reference_samples
 from herdsim.envs.benchmark.scenarios import (
     INFORMED_FRACTION,
     SCENARIOS,
@@ -64,11 +73,13 @@ from herdsim.envs.benchmark.scenarios import (
     StraightThenCircle,
     ToTarget,
     informed_mask,
+    reference_table,
+    sample_reference_table,
 )
 
 REWARD_TERMS = (
-    "cohesion", "separation", "uniformity", "alignment", "effort", "connectivity", "altitude", "termination",
-    "alive",
+    "cohesion", "separation", "uniformity", "alignment", "drift", "effort", "connectivity", "altitude",
+    "termination", "alive",
 )
 """Names of the reward terms, in the order they are reported."""
 
@@ -90,6 +101,10 @@ class RewardParams:
     alignment: float = 0.05
     """Weight of matching the target velocity (small: moving towards the group must pay within the discount
     horizon; the tracking error is the cohesion term's)."""
+    drift: float = 0.0
+    """Weight of the live drones' mean velocity against the target velocity (team term: it holds the group
+    in place while aggregating, and costs nothing for drones moving towards each other). Off by default: at 0.5
+    it did not keep PPO's training swarms together (README), and the score does not charge a wandering swarm."""
     effort: float = 0.05
     """Weight of the realised horizontal acceleration."""
     connectivity: float = 1.0
@@ -103,7 +118,7 @@ class RewardParams:
     safe_distance: float = 1.5
     """d_safe in swarm units: nearer neighbours are penalised (r_b of the paper)."""
     speed_scale: float = 2.0
-    """Velocity error, m/s, at which the alignment term saturates (the paper's reference speed)."""
+    """Velocity error, m/s, at which the alignment and drift terms saturate (the paper's reference speed)."""
     altitude_tolerance: float = 2.0
     """Altitude error, m, at which the altitude term saturates."""
 
@@ -179,9 +194,14 @@ class WorldReferences:
     def __init__(self, references: list[Reference], n: int) -> None:
         self.references = list(references)
         self.n = n
+        self.table = reference_table(self.references)
+        """``(n_worlds, REFERENCE_ROW)`` the references' compiled rows (one kernel call samples them all), or
+        None where a world's reference has none (a user's: sampled by calling it)."""
 
     def __call__(self, t: float | np.ndarray) -> ReferenceSample:
         t = np.asarray(t, dtype=float)
+        if self.table is not None:
+            return self._compiled(t)
         if t.ndim == 1 and len(self.references) == 1:  # one world: its reference at (1,) times, (1, d) arrays
             return ReferenceSample(*sample_reference(self.references[0], t))
         if t.ndim == 1:
@@ -193,6 +213,29 @@ class WorldReferences:
         per_world = [sample_reference(ref, t[:, w * self.n]) for w, ref in enumerate(self.references)]
         return ReferenceSample(*(np.repeat(np.stack([x[f] for x in per_world], axis=1), self.n, axis=1)
                                  for f in range(3)))
+
+    def substep_samples(self, t: np.ndarray, dt: float, substeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``reference_samples(self, np.repeat(t, n), dt, substeps)`` for ``(n_worlds,)`` episode times ``t``:
+        each world's reference at its ``substeps`` negotiation sub-steps, ``(substeps, 1, d)`` for one world,
+        ``(substeps, n_worlds n, d)`` otherwise (without the per-robot clocks where :attr:`table` is set)."""
+        if self.table is None:
+            return reference_samples(self, np.repeat(t, self.n), dt, substeps)
+        offsets = (dt / substeps) * np.arange(substeps)
+        return self._per_robot(sample_reference_table(self.table, offsets[:, None] + t[None, :]))
+
+    def _compiled(self, t: np.ndarray) -> ReferenceSample:
+        """:meth:`__call__` through :attr:`table`: the same shapes, one kernel call."""
+        if t.ndim == 1:
+            return ReferenceSample(*(x[0] for x in sample_reference_table(self.table, t[None, :])))
+        # (T, n_worlds, d) at each world's first robot's clock
+        return ReferenceSample(*self._per_robot(sample_reference_table(self.table, t[:, ::self.n])))
+
+    def _per_robot(self, samples: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        """``(T, n_worlds, d)`` samples as ``(T, 1, d)`` for one world (broadcast over its robots), else
+        ``(T, n_worlds n, d)``: every robot its own world's."""
+        if len(self.references) == 1:
+            return samples
+        return tuple(np.repeat(x, self.n, axis=1) for x in samples)
 
 
 @dataclass(frozen=True, eq=False)
@@ -265,14 +308,17 @@ class StepContext:
 
 
 def compact_radius(n: int | np.ndarray, spacing: float) -> float | np.ndarray:
-    """Radius of a hexagonally packed disc of ``n`` drones at ``spacing`` (plus half a spacing)."""
+    """Radius of a hexagonally packed disc of ``n`` drones at ``spacing`` (plus half a spacing).
+
+    The reward kernel (``graph_kernels.reward_terms_into``) computes the same expression per world; the
+    reward oracle test holds the two together."""
     return spacing * np.sqrt(np.maximum(n, 1) * math.sqrt(3.0) / (2.0 * math.pi)) + 0.5 * spacing
 
 
-def _rows(x: object, dtype: type, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    """``x`` as a C-contiguous array of ``dtype`` (reshaped to ``shape``): no copy where it already is one."""
-    a = np.asarray(x, dtype=dtype)
-    return np.ascontiguousarray(a if shape is None else a.reshape(shape))
+def _rows(x: object, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
+    """``x`` as an array of ``dtype`` and ``shape``: itself (any strides) where it already is one."""
+    a = x if type(x) is np.ndarray and x.dtype == dtype else np.asarray(x, dtype=dtype)
+    return a if a.shape == shape else a.reshape(shape)
 
 
 def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarray:
@@ -290,21 +336,21 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
         ``(len(REWARD_TERMS), ..., n)`` float64, one row per term in :data:`REWARD_TERMS` order; the sums
         over the first axis are the rewards.
     """
-    alive = np.asarray(ctx.alive, dtype=bool)
-    shape, n = alive.shape, alive.shape[-1]
+    alive = np.asarray(ctx.alive)
+    shape = alive.shape
+    n = shape[-1]
     worlds = alive.size // n
-    p_c, v_c = (_rows(x, float, (worlds, 2)) for x in ctx.target)
-    radius = np.asarray(compact_radius(alive.reshape(worlds, n).sum(axis=1), 2.0 * params.safe_distance), dtype=float)
+    planar, flat = (worlds, n, 2), (worlds, n)
     out = np.empty((len(REWARD_TERMS), worlds, n))
-    scales = np.array([params.safe_distance, params.speed_scale, params.altitude_tolerance, ctx.max_acceleration,
-                       r_s], dtype=float)
-    planar = (worlds, n, 2)
-    reward_terms_into(_rows(ctx.positions, float, planar), _rows(ctx.velocities, float, planar),
-                      _rows(ctx.acceleration, float, planar), _rows(ctx.altitude_error, float, (worlds, n)),
-                      _rows(alive, bool, (worlds, n)), _rows(ctx.acted, bool, (worlds, n)),
-                      _rows(ctx.terminated, bool, (worlds, n)), p_c, v_c, ctx.los.i, _rows(ctx.los.distance, float),
-                      ctx.graph.i, ctx.graph.j, radius, params.weights, scales, out)
-    return out.reshape(len(REWARD_TERMS), *shape)
+    reward_terms_into(_rows(ctx.positions, np.float64, planar), _rows(ctx.velocities, np.float64, planar),
+                      _rows(ctx.acceleration, np.float64, planar), _rows(ctx.altitude_error, np.float64, flat),
+                      _rows(alive, np.bool_, flat), _rows(ctx.acted, np.bool_, flat),
+                      _rows(ctx.terminated, np.bool_, flat), _rows(ctx.target[0], np.float64, (worlds, 2)),
+                      _rows(ctx.target[1], np.float64, (worlds, 2)), ctx.los.i, _rows(ctx.los.distance, np.float64,
+                      ctx.los.distance.shape), ctx.graph.i, ctx.graph.j, params.weights, float(params.safe_distance),
+                      float(params.speed_scale), float(params.altitude_tolerance), float(ctx.max_acceleration),
+                      float(r_s), out)
+    return out if len(shape) == 2 else out.reshape(len(REWARD_TERMS), *shape)
 
 
 def terminations(
@@ -553,7 +599,8 @@ class MissionTask(TrackTask):
             if t is None:
                 raise ValueError("MissionTask(gate='climbed') needs the episode times t")
             start = self.law_start(z.shape[-1], altitude, ground)
-            return np.broadcast_to((np.asarray(t, dtype=float) >= start - 1e-9)[..., None], z.shape)
+            ready = np.asarray(t, dtype=float)[..., None] >= start - 1e-9
+            return ready | np.zeros(z.shape, dtype=bool)  # broadcast over the drones (np.broadcast_to costs 3×)
         return z >= ground + self.gate_fraction * (altitude - ground)
 
 

@@ -52,10 +52,13 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
     penalty[1] = 1.0 - nearest / params.safe_distance
     penalty[2] = np.abs(nearest - mean_nearest) / params.safe_distance
     penalty[3] = np.sqrt(squared[1]) / params.speed_scale
-    penalty[4] = squared[2] / ctx.max_acceleration**2
-    penalty[5] = 1.0 - component_sizes(ctx.graph).reshape(alive.shape) / n_alive
-    penalty[6] = np.abs(ctx.altitude_error) / params.altitude_tolerance
+    mean_velocity = (ctx.velocities * alive[..., None]).sum(axis=-2) / n_alive  # (..., 2) of the live drones
+    drift = np.linalg.norm(mean_velocity - v_c, axis=-1)[..., None] / params.speed_scale
+    penalty[4] = np.where(count > 0, drift, 0.0)
+    penalty[5] = squared[2] / ctx.max_acceleration**2
+    penalty[6] = 1.0 - component_sizes(ctx.graph).reshape(alive.shape) / n_alive
+    penalty[7] = np.abs(ctx.altitude_error) / params.altitude_tolerance
     np.clip(penalty, 0.0, 1.0, out=penalty)
-    penalty[7] = ctx.terminated
-    penalty[8] = np.asarray(ctx.terminated, dtype=float) - 1.0  # the alive bonus: −(−1) · weight
+    penalty[8] = ctx.terminated
+    penalty[9] = np.asarray(ctx.terminated, dtype=float) - 1.0  # the alive bonus: −(−1) · weight
     return penalty * (-params.weights.reshape(-1, *(1,) * alive.ndim) * ctx.acted)
