@@ -103,6 +103,9 @@ class Args:
     speed_scale: float | None = field(default=None, metadata={
         "help": "velocity error at which the training reward's alignment and drift terms saturate, m/s "
                 "(RewardParams.speed_scale, default 2.0; beyond it a faster swarm pays no more)"})
+    anchored_target: bool = field(default=False, metadata={
+        "help": "train on aggregate with the target centre held at the initial centroid (AggregateTask.anchored): "
+                "cohesion then charges a swarm that wanders off as a group"})
     log_std_init: float = field(default=0.0, metadata={
         "help": "initial log standard deviation of the Gaussian actions (m/s²)"})
     max_minutes: float | None = field(default=None, metadata={"help": "stop training after this wall time"})
@@ -275,13 +278,17 @@ class TeamEpisode(BaseParallelWrapper):
 
 
 def training_rewards(args: Args) -> dict[str, Any]:
-    """``{"rewards": RewardParams(...)}`` with ``--alive-bonus``, ``--drift-weight`` and ``--speed-scale`` set, or
-    ``{}`` (the env's default reward)."""
-    from herdsim.envs.benchmark.tasks import RewardParams
+    """The env config's reward fields for training: ``rewards`` (``RewardParams`` with ``--alive-bonus``,
+    ``--drift-weight`` and ``--speed-scale``) and ``task_params`` (``AggregateTask(anchored=True)`` with
+    ``--anchored-target``), each only where set (``{}``: the env's default reward)."""
+    from herdsim.envs.benchmark.tasks import AggregateTask, RewardParams
 
     given = (("alive", args.alive_bonus), ("drift", args.drift_weight), ("speed_scale", args.speed_scale))
     weights = {name: value for name, value in given if value is not None}
-    return {"rewards": RewardParams(**weights)} if weights else {}
+    config: dict[str, Any] = {"rewards": RewardParams(**weights)} if weights else {}
+    if args.anchored_target:
+        config["task_params"] = AggregateTask(anchored=True)
+    return config
 
 
 def make_vec_env(n: int, copies: int, seeds: list[int], args: Args):

@@ -243,3 +243,36 @@ def test_standing_still_is_clearly_worse_than_aggregating(rows):
                 for name in POLICIES}
     assert per_step["shepherding"] > 0.7 * per_step["idle"]  # rewards are penalties: 30 % less or better
     assert per_step["shepherding"] > per_step["half_gain"] > per_step["idle"] > per_step["random"] + 0.2
+
+
+def test_an_anchored_aggregate_target_charges_a_swarm_that_flies_away_together():
+    """``AggregateTask(anchored=True)`` (``herdsim train --anchored-target``) holds the cohesion centre at the
+    initial centroid: a swarm carried off as a group pays more cohesion the farther it goes, up to the full
+    weight beyond 2R (R = 8.5 m at n = 20), while the default target moves with it and charges nothing extra.
+    The anchor is what the drones' negotiated centre p̂ (observation [4:6]) holds without a reference."""
+    from herdsim.envs import HerdParallelEnv
+    from herdsim.envs.benchmark.tasks import AggregateTask
+
+    def cohesion_while_pushed(task_params, push_steps):
+        env = HerdParallelEnv(n_drones=20, task_params=task_params)
+        env.reset(seed=5)
+        start = env.unwrapped.core.batch.positions[0, :, :2].mean(axis=0).copy()
+        cohesion = []
+        for step in range(push_steps + 700):  # accelerate together to 3 m/s, then coast 14 s (steps of 0.02 s)
+            push = np.array([1.5, 0.0], np.float32) if step < push_steps else np.zeros(2, np.float32)
+            _, _, _, _, infos = env.step({a: push for a in env.agents})
+            cohesion.append(np.mean([info["reward_terms"]["cohesion"] for info in infos.values()]))
+        moved = np.linalg.norm(env.unwrapped.core.batch.positions[0, :, :2].mean(axis=0) - start)
+        centre = env.unwrapped.core.batch.negotiator.centre.p_hat.reshape(20, 2)
+        return np.array(cohesion), moved, np.linalg.norm(centre.mean(axis=0) - start)
+
+    anchored, moved, centre_offset = cohesion_while_pushed(AggregateTask(anchored=True), 100)
+    free, moved_free, _ = cohesion_while_pushed(None, 100)
+    assert moved == pytest.approx(moved_free) and moved > 2 * 2 * 8.5  # the same flight, beyond 2R
+    assert centre_offset < 0.5  # p̂ stayed at the start centroid: the drones observe the anchor
+    assert anchored[-1] == pytest.approx(-RewardParams().cohesion)  # the full weight, every drone
+    assert free[-1] > -0.5 * RewardParams().cohesion  # the group's own centroid moved with it
+    assert np.all(np.diff(anchored[100:]) <= 1e-12)  # it grows while the swarm coasts away
+    idle_anchored, _, _ = cohesion_while_pushed(AggregateTask(anchored=True), 0)
+    idle_free, _, _ = cohesion_while_pushed(None, 0)
+    np.testing.assert_allclose(idle_anchored, idle_free, atol=0.02)  # a swarm that stays pays the same

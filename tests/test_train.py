@@ -233,3 +233,12 @@ def test_shipped_checkpoint_keeps_twenty_drones_together():
         assert key in meta, key
     row = run_cell(Cell("ppo", "aggregate", None, 20, 1000, "pointmass"), EpisodeOptions())
     assert row["success"] == 1 and row["collisions"] == 0 and row["sim_seconds"] == pytest.approx(30.0)
+
+
+def test_anchored_target_flag_trains_on_the_anchored_aggregate_task():
+    from herdsim.envs.benchmark.tasks import AggregateTask
+
+    config = training_rewards(Args(anchored_target=True))
+    assert config == {"task_params": AggregateTask(anchored=True)}
+    assert SwarmEnvConfig(task="aggregate", **config).task_object.anchored
+    assert not SwarmEnvConfig(task="aggregate", **training_rewards(Args())).task_object.anchored

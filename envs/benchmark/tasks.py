@@ -460,6 +460,19 @@ class Task:
 class AggregateTask(Task):
     """Aggregate into one integrated, uniform, stable swarm around the initial centroid (eq. 3)."""
 
+    anchored: bool = False
+    """Hold the target centre at the initial centroid, at rest, instead of following the live drones' centroid,
+    so that ``cohesion`` charges a swarm that wanders off as a group (a training option; the score reads only
+    the metrics). The drones see it: without a reference the negotiated centre p̂ (observation ``[4:6]``) stays
+    at the initial centroid."""
+
+    def target(self, t: float, episode: Episode, positions: np.ndarray, alive: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        if not self.anchored:
+            return super().target(t, episode, positions, alive)
+        centre = np.asarray(episode.centroid, dtype=float)
+        return centre, np.zeros_like(centre)
+
 
 @dataclass(frozen=True)
 class TrackTask(Task):
