@@ -37,7 +37,9 @@ import math
 import time
 from collections.abc import Callable
 
+import llvmlite.ir
 import numba
+import numba.extending
 import numpy as np
 
 GEOMETRIC = 0
@@ -247,6 +249,16 @@ def save_step_start(qpos, qvel, thrust, command, qpos0, qvel0, thrust0, command0
 
 
 @jit
+def all_finite(values):
+    """True where every entry of the float array ``values`` (any shape, ndim ≥ 1) is finite: the input check of
+    each control step's commands (a numpy reduction costs several times the call)."""
+    for x in values.flat:  # noqa: SIM110 (a loop: numba does not compile all() over a generator)
+        if not math.isfinite(x):
+            return False
+    return True
+
+
+@jit
 def crash_flags(qpos, qvel, xmat, qpos_adr, dof_adr, body_adr, airborne, min_height, out):
     """``out`` ``(n,)`` bool: drones whose position or velocity is not finite, that are upside down (R₂₂ < 0), or
     that have been airborne (``airborne`` ``(n,)`` bool) and are below ``min_height`` (m) now.
@@ -420,26 +432,45 @@ def physics_step(xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t, thrust_des, comma
         xfrc[b, 5] = r6 * mx + r7 * my + r8 * mz
 
 
+@numba.extending.intrinsic
+def _call_model_data(typingctx, function, model, data):
+    """Call the C function ``void f(const mjModel*, mjData*)`` at address ``function`` with ``(model, data)``
+    (integer addresses). Passing the address as an integer, not a ctypes function, spares each kernel call
+    the ctypes unboxing (two ``ctypes.cast`` per call: 4 % of a hovering control step at N = 50)."""
+    sig = numba.types.void(numba.types.intp, numba.types.intp, numba.types.intp)
+
+    def codegen(context, builder, signature, args):
+        address, model_address, data_address = args
+        word = context.get_value_type(numba.types.intp)
+        pointer = builder.inttoptr(address, llvmlite.ir.FunctionType(llvmlite.ir.VoidType(), [word, word]).as_pointer())
+        builder.call(pointer, [model_address, data_address])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @jit
 def physics_substeps(integrate, refresh, model, data, substeps, xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t,
                      thrust_des, command, thrust, rotor_gain, alpha, external, p, attitude, drag, use_external):
     """``substeps`` physics steps of one control step in one call: :func:`physics_step`, then MuJoCo's
     ``integrate(model, data)`` and ``refresh(model, data)`` (``mj_step2`` and ``mj_step1``; RK4: ``mj_step`` and
-    ``mj_kinematics``), C functions of the MuJoCo library called with the addresses of ``mjModel`` and ``mjData``.
-    The other arguments are :func:`physics_step`'s; ``xmat``, ``qvel`` and ``xfrc`` view that ``mjData``."""
+    ``mj_kinematics``): the addresses (ints) of C functions of the MuJoCo library, called with the addresses of
+    ``mjModel`` and ``mjData`` (:func:`c_function_address`). The other arguments are :func:`physics_step`'s;
+    ``xmat``, ``qvel`` and ``xfrc`` view that ``mjData``."""
     for _ in range(substeps):
         physics_step(xmat, qvel, xfrc, body_ids, dof_adr, rot_d_t, thrust_des, command, thrust, rotor_gain, alpha,
                      external, p, attitude, drag, use_external)
-        integrate(model, data)
-        refresh(model, data)
+        _call_model_data(integrate, model, data)
+        _call_model_data(refresh, model, data)
 
 
-# --- compilation ----------------------------------------------------------------------------------------
-_NO_C_STEP = ctypes.CFUNCTYPE(None, ctypes.c_ssize_t, ctypes.c_ssize_t)(lambda model, data: None)
-"""A C function of MuJoCo's ``(model, data)`` type (as numba types it) for compiling :func:`physics_substeps`
-without a model (called zero times)."""
+def c_function_address(function: ctypes._CFuncPtr) -> int:
+    """The address of a ctypes C function as :func:`physics_substeps` takes it (valid while its library is
+    loaded: ``quadrotor.mujoco_c_functions`` keeps MuJoCo's)."""
+    return ctypes.cast(function, ctypes.c_void_p).value
 
-FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, save_step_start, physics_step, crash_flags, physics_substeps)
+FLIGHT_KERNELS = (altitude_hold_convert, lowest_ahead, save_step_start, physics_step, crash_flags, physics_substeps,
+                  all_finite)
 """The kernels a flight calls every step (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -473,7 +504,9 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                  np.zeros((1, 4)), np.ones((1, 4)), np.ones(1), np.zeros((1, 3)), p, True, 0.0, False)
     crash_flags(np.zeros(7), np.zeros(6), rot.copy(), one, one, one, np.zeros(1, dtype=np.bool_), 0.0,
                 np.zeros(1, dtype=np.bool_))
-    physics_substeps(_NO_C_STEP, _NO_C_STEP, 0, 0, 0, rot.copy(), np.zeros(6), np.zeros((1, 6)), one, one, rot.copy(),
+    all_finite(np.zeros(1))
+    all_finite(np.zeros((1, 2)))
+    physics_substeps(0, 0, 0, 0, 0, rot.copy(), np.zeros(6), np.zeros((1, 6)), one, one, rot.copy(),
                      np.zeros(1), np.zeros((1, 4)), np.zeros((1, 4)), np.ones((1, 4)), np.ones(1), np.zeros((1, 3)), p,
                      True, 0.0, False)
     return time.perf_counter() - start

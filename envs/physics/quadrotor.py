@@ -467,12 +467,10 @@ def _real_array(name: str, value: object, shapes: tuple[tuple[int, ...], ...]) -
         allowed = " or ".join(str(s) if s else "a scalar" for s in shapes)
         raise ValueError(f"{name} must have shape {allowed}, got {arr.shape}; the swarm state is unchanged")
     arr = arr.astype(float, copy=False)
-    if not math.isfinite(arr.sum()):  # one reduction; the exact check only to report (or a finite overflow)
-        finite = np.isfinite(arr)
-        if not finite.all():
-            rows = np.flatnonzero(~finite.reshape(arr.shape[0], -1).all(axis=1)) if arr.ndim else []
-            where = f" (drones {list(map(int, rows[:10]))})" if len(rows) else ""
-            raise ValueError(f"{name} contains NaN or inf{where}; the swarm state is unchanged")
+    if not (flight_kernels.all_finite(arr) if arr.ndim else math.isfinite(arr)):
+        rows = np.flatnonzero(~np.isfinite(arr).reshape(arr.shape[0], -1).all(axis=1)) if arr.ndim else []
+        where = f" (drones {list(map(int, rows[:10]))})" if len(rows) else ""
+        raise ValueError(f"{name} contains NaN or inf{where}; the swarm state is unchanged")
     return arr
 
 
@@ -587,10 +585,10 @@ class QuadrotorSwarm:
         self._warnings = d.warning.number  # live view of MuJoCo's warning counters
 
     def _bind_integrator(self) -> None:
-        """``(integrate, refresh)``: MuJoCo's C functions of :attr:`_integrate_names` (ctypes objects, which do
-        not pickle)."""
+        """``(integrate, refresh)``: the addresses of MuJoCo's C functions of :attr:`_integrate_names` in this
+        process (bound again on unpickling)."""
         mj = mujoco_c_functions()
-        self._integrate = tuple(mj[name] for name in self._integrate_names)
+        self._integrate = tuple(flight_kernels.c_function_address(mj[name]) for name in self._integrate_names)
 
     _UNPICKLED = ("_qpos", "_qvel", "_xmat", "_omega", "_mj", "_rot_d_t_rows", "_warnings", "_integrate")
 
