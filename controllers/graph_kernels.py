@@ -14,9 +14,10 @@ then the strict ``‖p_j − p_i‖ < r`` of eq. 2 on the square root.
 the edge list (the numpy protocol matrix it replaced is the oracle in ``tests/oracles/negotiation_numpy.py``),
 :func:`line_of_sight_edges` and :func:`fill_observations` give the sectors, roles and observations,
 :func:`shepherding_on_observations` is the shepherding law read from the drones' observations and
-:func:`reward_terms_into` the reward terms, :func:`termination_flags` the terminations and
-:func:`sample_references_into` the built-in references (numpy versions: ``tests/oracles/policy_numpy.py``,
-``graph_numpy.py``, ``reward_numpy.py``, ``termination_numpy.py``, ``reference_numpy.py``).
+:func:`reward_terms_into` the reward terms, :func:`termination_flags` the terminations,
+:func:`live_centroids_into` the aggregation centre and :func:`sample_references_into` the built-in references
+(numpy versions: ``tests/oracles/policy_numpy.py``, ``graph_numpy.py``, ``reward_numpy.py``,
+``termination_numpy.py``, ``reference_numpy.py``).
 
 :func:`swarm_control_step` is a whole control step of the batched core after the physics (metric graph,
 terminations, the survivors' graph, negotiation, line of sight, observations) in one call. Composed one
@@ -509,6 +510,29 @@ def sample_references_into(
 
 
 @numba.njit(cache=True, nogil=True)
+def live_centroids_into(positions: np.ndarray, alive: np.ndarray, fallback: np.ndarray, out: np.ndarray) -> None:
+    """Each world's centroid of its live drones (``tasks.Task.target``, the aggregation centre), into ``out``.
+
+    Args:
+        positions: ``(B, n, 2)`` horizontal positions (any strides); alive: ``(B, n)`` bool.
+        fallback: ``(B, 2)`` the centre of a world without a live drone (its initial centroid).
+        out: ``(B, 2)`` float64.
+    """
+    worlds, n = alive.shape
+    for w in range(worlds):
+        count, x, y = 0, 0.0, 0.0
+        for a in range(n):
+            if alive[w, a]:
+                count += 1
+                x += positions[w, a, 0]
+                y += positions[w, a, 1]
+        if count > 0:
+            out[w, 0], out[w, 1] = x / count, y / count
+        else:
+            out[w, 0], out[w, 1] = fallback[w, 0], fallback[w, 1]
+
+
+@numba.njit(cache=True, nogil=True)
 def termination_flags(
     i: np.ndarray, j: np.ndarray, distance: np.ndarray, positions: np.ndarray, altitude: np.ndarray,
     crashed: np.ndarray, alive: np.ndarray, failing: np.ndarray, enabled: bool, collision_distance: float,
@@ -894,7 +918,7 @@ def swarm_control_step(
 
 GRAPH_KERNELS = (dense_world_edges, cell_world_edges, world_edges, negotiation_substeps, negotiation_coefficients,
                  reference_forcing_into, termination_flags, shepherding_on_observations, line_of_sight_edges,
-                 fill_observations, reward_terms_into, sample_references_into, swarm_control_step)
+                 fill_observations, reward_terms_into, sample_references_into, live_centroids_into, swarm_control_step)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -924,6 +948,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                       x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(10), 1.0, 1.0, 1.0, 1.0, 1.0,
                       np.zeros((10, 1, 1)))
     sample_references_into(np.zeros((1, REFERENCE_ROW)), np.zeros((1, 1)), *(np.zeros((1, 1, 0)),) * 3)
+    live_centroids_into(planar, flags[None], x, x.copy())
     fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, one, np.zeros((0, 2)),
                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     negotiation_coefficients(one, flags, True, 1.0, 1.0, rows.copy(), rows.copy(), rows.copy(), rows.copy())

@@ -69,3 +69,24 @@ def test_terms_are_permutation_equivariant(seed, n):
                         graph, line_of_sight(graph, 6)[0], acted, alive, permuted(ctx.terminated), ctx.target, 4.0)
     np.testing.assert_allclose(reward_terms(other, RewardParams(), R_S),
                                reward_terms(ctx, RewardParams(), R_S)[:, :, perm], rtol=0, atol=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), worlds=st.sampled_from([1, 4]), n=st.sampled_from([1, 2, 20, 1000]),
+       dead=st.sampled_from([0.0, 0.5, 1.0]))
+def test_the_aggregation_centre_equals_the_numpy_centroid(seed, worlds, n, dead):
+    """``Task.target`` (the compiled live centroid) against numpy, with dead drones, whole dead worlds (the
+    initial centroid then) and the core's strided ``(B, n, 3)[..., :2]`` views; one world without a world axis."""
+    from herdsim.envs.benchmark.tasks import TASKS, Episode
+
+    rng = np.random.default_rng(seed)
+    positions = rng.normal(0.0, 30.0, (worlds, n, 3))[..., :2]
+    alive = rng.random((worlds, n)) >= dead
+    fallback = rng.normal(0.0, 5.0, (worlds, 2))
+    task = TASKS["aggregate"]()
+    centre, velocity = task.target(np.zeros(worlds), Episode(None, None, None, fallback, None), positions, alive)
+    np.testing.assert_allclose(centre, oracle.live_centroids(positions, alive, fallback), rtol=0, atol=1e-10)
+    assert not velocity.any()
+    single, _ = task.target(0.0, Episode(None, None, None, fallback[0], None), positions[0], alive[0])
+    assert single.shape == (2,)
+    np.testing.assert_allclose(single, oracle.live_centroids(positions[0], alive[0], fallback[0]), atol=1e-10)

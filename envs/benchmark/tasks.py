@@ -64,7 +64,7 @@ import numpy as np
 
 from herdsim.controllers.base import Reference, ReferenceSample, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
-from herdsim.controllers.graph_kernels import reward_terms_into, termination_flags
+from herdsim.controllers.graph_kernels import live_centroids_into, reward_terms_into, termination_flags
 from herdsim.controllers.negotiation import reference_samples
 from herdsim.envs.benchmark.scenarios import (
     INFORMED_FRACTION,
@@ -424,9 +424,11 @@ class Task:
         ``t`` is a time, or ``(n_worlds,)`` times with :class:`Episodes`, ``(n_worlds, n, 2)`` positions and
         ``(n_worlds, n)`` alive flags.
         """
-        count = alive.sum(axis=-1)[..., None]
-        centre = (positions * alive[..., None]).sum(axis=-2) / np.maximum(count, 1)
-        centre = np.where(count > 0, centre, episode.centroid)
+        worlds = (1, *alive.shape) if alive.ndim == 1 else alive.shape
+        centre = np.empty((worlds[0], 2))
+        live_centroids_into(positions.reshape(*worlds, 2), alive.reshape(worlds),
+                            np.asarray(episode.centroid, dtype=float).reshape(-1, 2), centre)
+        centre = centre.reshape(np.shape(episode.centroid))
         return centre, np.zeros_like(centre)
 
     def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:

@@ -62,3 +62,11 @@ def reward_terms(ctx: StepContext, params: RewardParams, r_s: float) -> np.ndarr
     penalty[8] = ctx.terminated
     penalty[9] = np.asarray(ctx.terminated, dtype=float) - 1.0  # the alive bonus: −(−1) · weight
     return penalty * (-params.weights.reshape(-1, *(1,) * alive.ndim) * ctx.acted)
+
+
+def live_centroids(positions: np.ndarray, alive: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """``(..., 2)`` centroid of the live drones of ``(..., n, 2)`` positions, ``fallback`` where none lives
+    (``tasks.Task.target``, the aggregation centre)."""
+    count = alive.sum(axis=-1)[..., None]
+    centre = (positions * alive[..., None]).sum(axis=-2) / np.maximum(count, 1)
+    return np.where(count > 0, centre, fallback)
