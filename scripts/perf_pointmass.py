@@ -63,10 +63,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 1000, 5000])
     parser.add_argument("--seconds", type=float, default=3.0, help="wall time per size")
     parser.add_argument("--substeps", type=int, default=10)
+    parser.add_argument("--json", metavar="PATH", help="also write every row, with named fields, to this file")
     args = parser.parse_args(argv)
     graph_kernels.warm_up(lambda line: print(line, flush=True))  # a cold cache compiles here, not in a timed step
     print("| layout | n | control steps/s | µs per robot-step | vs n=200 per robot | mean metric degree |")
     print("|---|---:|---:|---:|---:|---:|")
+    written = []
     for layout in LAYOUTS:
         rows = [measure(n, args.seconds, layout, args.substeps) for n in args.sizes]
         base = next((r for r in rows if r["n"] == 200), rows[0])
@@ -74,3 +76,9 @@ def main(argv: list[str] | None = None) -> None:
             ratio = r["us_per_robot_step"] / base["us_per_robot_step"]
             print(f"| {layout} | {r['n']} | {r['steps_per_s']:.0f} | {r['us_per_robot_step']:.2f} | {ratio:.2f}x "
                   f"| {r['mean_degree']:.1f} |", flush=True)
+            written.append({**r, "per_robot_vs_200": ratio})
+    if args.json:
+        from herdsim.envs.io import write_json
+
+        write_json(args.json, {"benchmark": "pointmass", "substeps": args.substeps, "rows": written})
+        print(f"\nwrote {args.json}")

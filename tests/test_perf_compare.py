@@ -58,3 +58,20 @@ def test_an_unknown_revision_is_refused_before_any_worker_starts():
     assert done.returncode == 2
     assert "cannot check out --base 'no-such-revision'" in done.stderr
     assert _worktrees() == before
+
+
+def test_perf_pointmass_writes_its_table_and_json(tmp_path, capsys):
+    """``herdsim perf pointmass --json``: one row per layout and size, with the per-robot ratio to n = 200
+    (rates are printed, never asserted)."""
+    import json
+
+    from herdsim.scripts import perf_pointmass
+
+    out = tmp_path / "pointmass.json"
+    perf_pointmass.main(["--sizes", "20", "200", "--seconds", "0.2", "--json", str(out)])
+    rows = json.loads(out.read_text())["rows"]
+    layouts = perf_pointmass.LAYOUTS
+    assert [(r["layout"], r["n"]) for r in rows] == [(layout, n) for layout in layouts for n in (20, 200)]
+    assert all(r["steps_per_s"] > 0 and r["mean_degree"] > 0 for r in rows)
+    assert [r["per_robot_vs_200"] for r in rows if r["n"] == 200] == [1.0] * len(layouts)
+    assert "| settled | 200 |" in capsys.readouterr().out
