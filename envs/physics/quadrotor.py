@@ -104,9 +104,10 @@ KEYFRAME_SPACING = 2.0
 @functools.cache
 def mujoco_c_functions() -> dict[str, ctypes._CFuncPtr]:
     """``mj_step``, ``mj_step1``, ``mj_step2`` and ``mj_kinematics`` of the MuJoCo library the ``mujoco`` package
-    loaded, as ctypes functions of ``(mjModel address, mjData address)`` (``MjModel._address``) that a numba
-    kernel calls (:func:`herdsim.controllers.flight_kernels.physics_substeps`: the physics steps of a control
-    step without returning to Python). ``RuntimeError`` where the package holds no MuJoCo library."""
+    loaded, as ctypes functions of ``(mjModel address, mjData address)`` (``MjModel._address``), whose addresses
+    (:func:`herdsim.controllers.flight_kernels.c_function_address`) a numba kernel calls
+    (:func:`herdsim.controllers.flight_kernels.physics_substeps`: the physics steps of a control step without
+    returning to Python). ``RuntimeError`` where the package holds no MuJoCo library."""
     folder = os.path.dirname(mujoco.__file__)
     found = sorted(p for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll")
                    for p in glob.glob(os.path.join(folder, pattern)))
