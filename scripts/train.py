@@ -105,7 +105,7 @@ class Args:
                 "(RewardParams.speed_scale, default 2.0; beyond it a faster swarm pays no more)"})
     anchored_target: bool = field(default=False, metadata={
         "help": "train on aggregate with the target centre held at the initial centroid (AggregateTask.anchored): "
-                "cohesion then charges a swarm that wanders off as a group"})
+                "cohesion then charges a swarm that wanders off as a group (it did not keep PPO's swarms in place)"})
     log_std_init: float = field(default=0.0, metadata={
         "help": "initial log standard deviation of the Gaussian actions (m/s²)"})
     max_minutes: float | None = field(default=None, metadata={"help": "stop training after this wall time"})

@@ -14,7 +14,8 @@ with its scale written beside it; R = :func:`compact_radius` of the live drones 
 for n = 20 at d_safe = 1.5 m):
 
 - ``cohesion``: −min(1, ‖p_i − c‖/(2R)), c the task's target centre (aggregate: the centroid of the live
-  drones; track and mission: the reference p_t(t)). Linear from the centre out, no dead zone: it keeps
+  drones, or the initial centroid with ``AggregateTask(anchored=True)``; track and mission: the reference
+  p_t(t)). Linear from the centre out, no dead zone: it keeps
   pulling until the swarm is packed as tightly as ``separation`` allows (scale 2R: a drone two compact
   radii out pays the full weight).
 - ``separation``: −clip((d_safe − d_i)/d_safe, 0, 1), d_i the nearest-neighbour distance (scale d_safe).
@@ -28,7 +29,8 @@ for n = 20 at d_safe = 1.5 m):
   13–33 m/s, paid at most ``alignment``'s 0.05 per drone-step, and the arena's edge was 10–25 s away, far
   beyond γ = 0.99's 2 s horizon. Drones converging on each other leave v̄ unchanged, so it does not tax
   aggregating. Its weight is 0 by default (``herdsim train --drift-weight`` sets it): at 0.5, with or without
-  an alive bonus of 4.6, PPO's training swarms still lost nearly every drone (README, stop 21).
+  an alive bonus of 4.6, PPO's training swarms still lost nearly every drone (README, stop 21), and so they did
+  with the anchored target (``herdsim train --anchored-target``, stop 22).
 - ``effort``: −min(1, ‖a_i‖²/a_max²), a_i the realised horizontal acceleration over the step.
 - ``connectivity``: |component of i|/n_live − 1 (0 while the swarm is one connected group).
 - ``altitude``: −min(1, |z_i − z_ref,i|/altitude_tolerance) (always 0 on the point-mass backend).
