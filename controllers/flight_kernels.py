@@ -250,7 +250,7 @@ def save_step_start(qpos, qvel, thrust, command, qpos0, qvel0, thrust0, command0
 
 @jit
 def all_finite(values):
-    """True where every entry of the float array ``values`` (any shape, ndim ≥ 1) is finite: the input check of
+    """True if every entry of the float array ``values`` (any shape, ndim ≥ 1) is finite: the input check of
     each control step's commands (a numpy reduction costs several times the call)."""
     for x in values.flat:  # noqa: SIM110 (a loop: numba does not compile all() over a generator)
         if not math.isfinite(x):
