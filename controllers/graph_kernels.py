@@ -657,6 +657,213 @@ def reward_terms_into(
             out[9, w, a] = (0.0 if terminated[w, a] else 1.0) * (weights[9] * scale)
 
 
+
+@numba.njit(cache=True, nogil=True)
+def nearest_distances_into(positions: np.ndarray, out: np.ndarray) -> None:
+    """Each robot's distance to its nearest other robot, ``min_{k≠i} ‖p_i − p_k‖`` (the metrics' d_i), into ``out``.
+
+    A grid of about one robot per cell over x, y (:func:`_grid`), searched in rings of cells outward from each
+    robot until the next ring lies farther than the nearest robot found: O(n) for spread swarms, exact for any
+    layout (a planar distance bounds the 3-D one from below). Squares summed one coordinate at a time from zero.
+
+    Args:
+        positions: ``(n, d)`` float64, n ≥ 2, d ≥ 2 (any units).
+        out: ``(n,)`` float64; NaN for a robot whose position is not finite (and inf when it is the only finite one).
+    """
+    n, d = positions.shape
+    finite = np.ones(n, dtype=np.bool_)
+    lo_x = lo_y = np.inf
+    hi_x = hi_y = -np.inf
+    for a in range(n):
+        x, y = positions[a, 0], positions[a, 1]
+        finite[a] = math.isfinite(x) and math.isfinite(y)
+        if finite[a]:
+            lo_x, hi_x, lo_y, hi_y = min(lo_x, x), max(hi_x, x), min(lo_y, y), max(hi_y, y)
+    area, span = (hi_x - lo_x) * (hi_y - lo_y), max(hi_x - lo_x, hi_y - lo_y)
+    side = math.sqrt(area / n) if area > 0.0 else span / n  # about one robot per cell (a line: per length)
+    cell, start, members, gx, gy = _grid(positions, finite, side if 0.0 < side < 1e300 else 1.0)
+    size = (hi_x - lo_x) / gx if gx > 1 else np.inf  # cells are at least this wide (a lower bound per ring)
+    if gy > 1:
+        size = min(size, (hi_y - lo_y) / gy)
+    for a in range(n):
+        if cell[a] < 0:
+            out[a] = np.nan
+            continue
+        cx, cy = cell[a] // gy, cell[a] % gy
+        best = np.inf
+        for ring in range(max(gx, gy)):
+            if ring >= 2 and (ring - 1) * size > best:  # every robot of this ring is farther than the best
+                break
+            for x in range(cx - ring, cx + ring + 1):
+                if x < 0 or x >= gx:
+                    continue
+                edge = x == cx - ring or x == cx + ring  # a whole column of the ring, else its two ends
+                for y in range(cy - ring, cy + ring + 1, 1 if edge else 2 * ring):
+                    if y < 0 or y >= gy:
+                        continue
+                    c = x * gy + y
+                    for m in range(start[c], start[c + 1]):
+                        b = members[m]
+                        if b == a:
+                            continue
+                        squared = 0.0
+                        for q in range(d):
+                            delta = positions[b, q] - positions[a, q]
+                            squared += delta * delta
+                        best = min(best, math.sqrt(squared))
+        out[a] = best
+
+
+@numba.njit(cache=True, nogil=True)
+def metric_components(positions: np.ndarray, radius: float) -> int:
+    """Connected components of one swarm's metric graph ``‖p_i − p_j‖ < radius`` (d-dimensional distances).
+
+    Args:
+        positions: ``(n, d)`` float64, d ≥ 2; radius: r_s (strict, as eq. 2).
+
+    Returns:
+        The number of components (every robot counts, each isolated one as its own).
+    """
+    n = positions.shape[0]
+    i, j, _, _ = world_edges(positions.reshape(1, n, positions.shape[1]), np.ones((1, n), dtype=np.bool_), radius)
+    parent = np.arange(n)
+    for e in range(i.size):
+        ra, rb = _root(parent, i[e]), _root(parent, j[e])
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    count = 0
+    for a in range(n):
+        count += parent[a] == a
+    return count
+
+
+@numba.njit(cache=True, nogil=True)
+def largest_void_ratio(points: np.ndarray, simplices: np.ndarray, hull: np.ndarray, mean_nn: float,
+                       slack: float) -> float:
+    """The void measure of ``herdsim.envs.benchmark.metrics.largest_void`` from a Delaunay triangulation.
+
+    Args:
+        points: ``(n, 2)`` float64 the triangulated points; simplices: ``(t, 3)`` its triangles; hull: ``(h, 2)``
+            its convex-hull edges (``scipy.spatial.Delaunay``'s ``points``, ``simplices``, ``convex_hull``).
+        mean_nn: the mean nearest-neighbour spacing d̄ (> 0); slack: how far a circle may reach outside the
+            hull, in spacings.
+
+    Returns:
+        ``max R / d̄`` over the triangles whose circumcircle of radius R lies inside the hull up to the slack (the
+        centre's depth below every hull edge ≥ R − slack d̄); 0 when none does.
+    """
+    n, h = points.shape[0], hull.shape[0]
+    mx = my = 0.0
+    for a in range(n):
+        mx += points[a, 0]
+        my += points[a, 1]
+    mx, my = mx / n, my / n
+    nx, ny, level = np.empty(h), np.empty(h), np.empty(h)  # inward unit normals and their offsets
+    for e in range(h):
+        sx, sy = points[hull[e, 0], 0], points[hull[e, 0], 1]
+        ex, ey = points[hull[e, 1], 0] - sx, points[hull[e, 1], 1] - sy
+        length = math.sqrt(ex * ex + ey * ey)
+        if length == 0.0:  # no direction: no circle can be shown inside (numpy's NaN depths keep none)
+            return 0.0
+        ux, uy = ey / length, -ex / length
+        side = ux * (mx - sx) + uy * (my - sy)
+        sign = 1.0 if side > 0.0 else (-1.0 if side < 0.0 else 0.0)
+        nx[e], ny[e] = ux * sign, uy * sign
+        level[e] = nx[e] * sx + ny[e] * sy
+    best = -1.0
+    for t in range(simplices.shape[0]):
+        ax, ay = points[simplices[t, 0], 0], points[simplices[t, 0], 1]
+        bx, by = points[simplices[t, 1], 0] - ax, points[simplices[t, 1], 1] - ay
+        qx, qy = points[simplices[t, 2], 0] - ax, points[simplices[t, 2], 1] - ay
+        bb, qq = bx * bx + by * by, qx * qx + qy * qy
+        det = 2.0 * (bx * qy - by * qx)
+        if det == 0.0:  # a flat triangle: no finite circle
+            continue
+        ux, uy = (qy * bb - by * qq) / det, (bx * qq - qx * bb) / det
+        radius = math.sqrt(ux * ux + uy * uy)
+        if not math.isfinite(radius):
+            continue
+        cx, cy = ax + ux, ay + uy
+        depth = np.inf
+        for e in range(h):
+            depth = min(depth, cx * nx[e] + cy * ny[e] - level[e])
+        if depth >= radius - slack * mean_nn:
+            best = max(best, radius)
+    return best / mean_nn if best >= 0.0 else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def spread_of(values: np.ndarray) -> tuple[float, float, float]:
+    """``(mean, standard deviation, mean absolute deviation)`` of ``(n,)`` values, n ≥ 1 (the metrics' M1)."""
+    n = values.size
+    mean = 0.0
+    for a in range(n):
+        mean += values[a]
+    mean /= n
+    squares = absolute = 0.0
+    for a in range(n):
+        gap = values[a] - mean
+        squares += gap * gap
+        absolute += abs(gap)
+    return mean, math.sqrt(squares / n), absolute / n
+
+
+@numba.njit(cache=True, nogil=True)
+def radius_about_centroid(positions: np.ndarray) -> float:
+    """M2 = max_i ‖p_i − c‖ of ``(n, d)`` positions (n ≥ 1) about their centroid c."""
+    n, d = positions.shape
+    centre = np.zeros(d)
+    for a in range(n):
+        for q in range(d):
+            centre[q] += positions[a, q]
+    centre /= n
+    largest = 0.0
+    for a in range(n):
+        squared = 0.0
+        for q in range(d):
+            gap = positions[a, q] - centre[q]
+            squared += gap * gap
+        if not squared <= largest:  # larger, or NaN (kept: numpy's max propagates it)
+            largest = squared
+            if math.isnan(squared):
+                break
+    return math.sqrt(largest)
+
+
+@numba.njit(cache=True, nogil=True)
+def polarisation(velocities: np.ndarray, rest_speed: float) -> float:
+    """M3 = ‖Σ v_i‖ / Σ ‖v_i‖ of ``(n, d)`` velocities; NaN when Σ ‖v_i‖ < ``rest_speed`` · n (at rest)."""
+    n, d = velocities.shape
+    total = np.zeros(d)
+    speeds = 0.0
+    for a in range(n):
+        squared = 0.0
+        for q in range(d):
+            total[q] += velocities[a, q]
+            squared += velocities[a, q] * velocities[a, q]
+        speeds += math.sqrt(squared)
+    if speeds < rest_speed * n:
+        return np.nan
+    return math.sqrt(np.sum(total * total)) / speeds
+
+
+@numba.njit(cache=True, nogil=True)
+def max_deviation(x: np.ndarray, ref: np.ndarray) -> float:
+    """``max_i ‖x_i − ref_i‖`` of ``(n, d)`` rows against ``(n, d)`` references, or one ``(1, d)`` for all."""
+    one = ref.shape[0] == 1
+    largest = 0.0
+    for a in range(x.shape[0]):
+        row = 0 if one else a
+        squared = 0.0
+        for q in range(x.shape[1]):
+            gap = x[a, q] - ref[row, q]
+            squared += gap * gap
+        if not squared <= largest:  # larger, or NaN (kept: numpy's max propagates it)
+            largest = squared
+            if math.isnan(squared):
+                break
+    return math.sqrt(largest)
+
 TWO_PI = 2.0 * math.pi
 BEARING_ERROR = 0.004
 """Largest error of :func:`_approximate_bearing`, rad (measured 0.0038 on a 10⁷-point sweep of the circle)."""
@@ -918,7 +1125,9 @@ def swarm_control_step(
 
 GRAPH_KERNELS = (dense_world_edges, cell_world_edges, world_edges, negotiation_substeps, negotiation_coefficients,
                  reference_forcing_into, termination_flags, shepherding_on_observations, line_of_sight_edges,
-                 fill_observations, reward_terms_into, sample_references_into, live_centroids_into, swarm_control_step)
+                 fill_observations, reward_terms_into, sample_references_into, live_centroids_into, swarm_control_step,
+                 nearest_distances_into, metric_components, largest_void_ratio, spread_of, radius_about_centroid,
+                 polarisation, max_deviation)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -956,6 +1165,16 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                            np.zeros((1, 1, 2)))
     termination_flags(one[:0], one[:0], rows[:0], x, rows, flags, flags, flags[:0], True, 0.5, 0.25, 1.0, 1.0,
                       flags.copy(), flags.copy(), flags.copy(), flags.copy())
+    for d in (2, 3):  # the metrics (herdsim.envs.benchmark.metrics), on C-contiguous float64 rows
+        p = np.zeros((2, d))
+        nearest_distances_into(p, np.empty(2))
+        metric_components(p, 1.0)
+        radius_about_centroid(p)
+        polarisation(p, 1e-3)
+        max_deviation(p, p[:1])
+    spread_of(rows)
+    largest_void_ratio(np.eye(3)[:, :2].copy(), np.zeros((1, 3), dtype=np.int32), np.zeros((1, 2), dtype=np.int32),
+                       1.0, 0.5)
     none, reference = flags[:0], np.zeros((0, 1, 2))
     swarm_control_step(np.zeros((1, 1, 3)), np.zeros((1, 3)), rows, flags, ~flags, none, 1.0, True, 0.5, 0.25, 1.0,
                        1.0, 1.0, 1.0, ~flags, False, reference, reference, reference, 0.1, 1, x, x.copy(), x.copy(), 3,

@@ -17,7 +17,9 @@ Cases (``--cases``), each scripted (the shepherding law on the observations):
   env, agent-steps/s (episodes reset as they end);
 * ``mission``: the 50-drone flight of ``herdsim fly`` from 12 s on (airborne, aggregating), real-time factor;
 * ``scheme:LAYOUT:N``: the shepherding scheme of ``herdsim perf pointmass`` on its held ``start`` or ``settled``
-  layout of N point masses (no env), control steps/s.
+  layout of N point masses (no env), control steps/s;
+* ``metrics:N``: ``metrics.snapshot`` (every swarm metric, the void included: what a flight records at 10 Hz and
+  an env's info carries) of a compact cloud of N robots, snapshots/s.
 
 The worker file is run by path and imports only APIs older revisions have too, so either side may be any
 revision since the batched core.
@@ -124,6 +126,26 @@ def _mission_case() -> Callable[[float], float]:
     return run
 
 
+def _metrics_case(n: int) -> Callable[[float], float]:
+    import numpy as np
+
+    from herdsim.envs.benchmark import metrics
+    from herdsim.envs.benchmark.scenarios import attachment_cloud
+
+    rng = np.random.default_rng(0)
+    p = attachment_cloud(n, 2.5, rng)
+    v, herding = rng.normal(size=p.shape), rng.random(n) < 0.3
+
+    def run(seconds: float) -> float:
+        count, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            metrics.snapshot(p, v, 8.4, herding=herding, p_hat=p, v_hat=v, p_ref=np.zeros(2), v_ref=np.zeros(2))
+            count += 1
+        return count / (time.perf_counter() - start)
+
+    return run
+
+
 def _scheme_case(layout: str, n: int) -> Callable[[float], float]:
     from herdsim.scripts.perf_pointmass import measure
 
@@ -136,19 +158,21 @@ def _scheme_case(layout: str, n: int) -> Callable[[float], float]:
 def parse_case(spec: str) -> tuple:
     """``--cases`` entry → ``(kind, *arguments)``; ``ValueError`` saying the accepted forms if malformed."""
     kind, *rest = spec.split(":")
-    forms = ("use vec:BACKEND:WORLDS:N, parallel:BACKEND:N, gym:BACKEND:N, mission (BACKEND pointmass or mujoco) "
-             "or scheme:LAYOUT:N (LAYOUT start or settled)")
-    shapes = {"vec": 3, "parallel": 2, "gym": 2, "mission": 0, "scheme": 2}
+    forms = ("use vec:BACKEND:WORLDS:N, parallel:BACKEND:N, gym:BACKEND:N, mission (BACKEND pointmass or mujoco), "
+             "scheme:LAYOUT:N (LAYOUT start or settled) or metrics:N")
+    shapes = {"vec": 3, "parallel": 2, "gym": 2, "mission": 0, "scheme": 2, "metrics": 1}
     names = ("start", "settled") if kind == "scheme" else ("pointmass", "mujoco")
-    if shapes.get(kind) != len(rest) or (rest and rest[0] not in names):
+    if shapes.get(kind) != len(rest) or (rest and kind != "metrics" and rest[0] not in names):
         raise ValueError(f"unknown case {spec!r}: {forms}")
+    if kind == "metrics":
+        rest = ["", *rest]  # no backend: only a size
     try:
         sizes = [int(x) for x in rest[1:]]
     except ValueError:
         raise ValueError(f"case {spec!r}: worlds and drones must be integers; {forms}") from None
     if any(x < 1 for x in sizes):
         raise ValueError(f"case {spec!r}: worlds and drones must be at least 1")
-    return (kind, *rest[:1], *sizes)
+    return (kind, *sizes) if kind == "metrics" else (kind, *rest[:1], *sizes)
 
 
 def make_case(spec: str) -> Callable[[float], float]:
@@ -160,6 +184,8 @@ def make_case(spec: str) -> Callable[[float], float]:
         return _mission_case()
     if kind == "scheme":
         return _scheme_case(*arguments)
+    if kind == "metrics":
+        return _metrics_case(*arguments)
     return _single_case(kind, *arguments)
 
 

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from conftest import hex_lattice
+from oracles import metrics_numpy as oracle
 from scipy.spatial import Delaunay
 from scipy.spatial.distance import cdist
 
@@ -114,7 +115,7 @@ def test_void_ignores_shallow_bays_on_a_concave_rim():
     for seed in range(20):
         p = attachment_cloud(100, 6.0, np.random.default_rng(seed))
         tri = Delaunay(p)
-        centre, radius = metrics._circumcircles(tri.points, tri.simplices)
+        centre, radius = oracle.circumcircles(tri.points, tri.simplices)
         nn = metrics.nearest_neighbour_distances(p)
         naive.append(radius[tri.find_simplex(centre) >= 0].max() / nn.mean())
         kept.append(metrics.largest_void(p))
@@ -195,16 +196,19 @@ def test_snapshot_agrees_with_the_single_metrics(d):
                 assert snap["void"] == pytest.approx(metrics.largest_void(p))
 
 
-def test_vectorised_union_find_matches_scipy(rng):
+def test_components_match_scipy_on_the_pairs(rng):
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    for n, e in [(1, 0), (5, 0), (50, 30), (200, 150), (200, 400), (1000, 900)]:
-        i, j = rng.integers(0, n, e), rng.integers(0, n, e)
-        expected = connected_components(coo_matrix((np.ones(e), (i, j)), shape=(n, n)), directed=False)[0]
-        assert metrics._count_components(n, i, j) == expected
-    path = np.arange(999)
-    assert metrics._count_components(1000, path[::-1], path[::-1] + 1) == 1  # a long chain
+    for n, spread, d in [(1, 1.0, 2), (5, 40.0, 2), (50, 60.0, 2), (200, 150.0, 3), (1000, 400.0, 2)]:
+        p = rng.uniform(0.0, spread, (n, d))
+        gap = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        i, j = np.nonzero((gap < 8.4) & ~np.eye(n, dtype=bool))
+        expected = connected_components(coo_matrix((np.ones(i.size), (i, j)), shape=(n, n)), directed=False)[0]
+        assert metrics.n_components(p, 8.4) == expected
+    chain = np.column_stack([np.arange(1000) * 8.0, np.zeros(1000)])  # one long chain of 1000 (cells of the grid)
+    assert metrics.n_components(chain, 8.4) == 1
+    assert metrics.n_components(chain, 8.0) == 1000  # strict < r_s
 
 
 def test_snapshot_does_not_modify_its_inputs():

@@ -31,10 +31,11 @@ def _run(*args: str) -> subprocess.CompletedProcess:
 
 def test_compare_against_head_gives_one_row_per_case_and_cleans_up():
     before = _worktrees()
-    cases = ["vec:pointmass:2:3", "gym:pointmass:3", "scheme:settled:20"]
+    cases = ["vec:pointmass:2:3", "gym:pointmass:3", "scheme:settled:20", "metrics:30"]
     done = _run("--base", "HEAD", "--cases", *cases, "--rounds", "4", "--slice", "0.05")
     assert done.returncode == 0, done.stderr
-    rows = [line for line in done.stdout.splitlines() if line.startswith(("| vec:", "| gym:", "| scheme:"))]
+    rows = [line for line in done.stdout.splitlines()
+            if line.startswith(("| vec:", "| gym:", "| scheme:", "| metrics:"))]
     assert [row.split("|")[1].strip() for row in rows] == cases
     for row in rows:
         base, new, ratio = (float(re.sub(r"[,\s]", "", x)) for x in row.split("|")[2:5])
@@ -46,7 +47,7 @@ def test_compare_against_head_gives_one_row_per_case_and_cleans_up():
 
 @pytest.mark.parametrize("case", ["vec:pointmass:0:5", "vec:pointmass:2", "gym:mujocco:5", "parallel:pointmass:x",
                                   "mission:5", "train:pointmass:5", "scheme:crowded:20", "scheme:settled",
-                                  "scheme:pointmass:20"])
+                                  "scheme:pointmass:20", "metrics", "metrics:x", "metrics:0", "metrics:pointmass:5"])
 def test_malformed_cases_are_refused_naming_the_forms(case):
     with pytest.raises(ValueError, match=r"vec:BACKEND:WORLDS:N|at least 1"):
         parse_case(case)

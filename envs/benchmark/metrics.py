@@ -1,10 +1,11 @@
 """Swarm metrics as plain functions of positions and velocities (SPEC §5).
 
 Every backend, script and RL env computes its numbers here. Inputs are ``(n, d)`` arrays (d = 2 or 3,
-metres and m/s); nothing builds an ``n × n`` matrix: neighbour queries go through
-``scipy.spatial.cKDTree`` and the void measure through a Delaunay triangulation, so a call costs
-O(n log n). :func:`snapshot` computes every scalar at once with stable key names; backends record it
-over time.
+metres and m/s); no ``n × n`` matrix is built beyond the 64 robots of the dense edge table. The nearest
+neighbours, the components and the void's circles are compiled kernels (:mod:`herdsim.controllers.graph_kernels`:
+a grid of cells, the core's metric edges, one pass over the triangles), the triangulation is scipy's
+``Delaunay``; their numpy/scipy versions are the test oracle (``tests/oracles/metrics_numpy.py``).
+:func:`snapshot` computes every scalar at once with stable key names; backends record it over time.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
-from herdsim.controllers.graph import connected_components, metric_graph
+from herdsim.controllers import graph_kernels
 
 VOID_THRESHOLD = 2.0
 """:func:`largest_void` above this means "the swarm has a void": an empty disc wider than the hole a
@@ -51,8 +52,8 @@ SNAPSHOT_KEYS = (
 
 
 def _positions(p: np.ndarray, name: str = "positions", min_n: int = 2) -> np.ndarray:
-    """``p`` as a float ``(n, d)`` array with n ≥ ``min_n``, else ``ValueError``."""
-    p = np.asarray(p, dtype=float)
+    """``p`` as a C-contiguous float ``(n, d)`` array (the kernels' layout) with n ≥ ``min_n``, else ``ValueError``."""
+    p = np.ascontiguousarray(p, dtype=float)
     if p.ndim != 2 or p.shape[0] < min_n:
         raise ValueError(f"{name} must be an (n, d) array with n >= {min_n}, got shape {p.shape}")
     return p
@@ -65,10 +66,12 @@ def nearest_neighbour_distances(p: np.ndarray) -> np.ndarray:
         p: ``(n, d)`` positions, metres, n ≥ 2.
 
     Returns:
-        ``(n,)`` distances, metres (over all robots, not only those within r_s).
+        ``(n,)`` distances, metres (over all robots, not only those within r_s; NaN for a non-finite position).
     """
     p = _positions(p)
-    return cKDTree(p).query(p, k=2)[0][:, 1]
+    out = np.empty(p.shape[0])
+    graph_kernels.nearest_distances_into(p, out)
+    return out
 
 
 @dataclass(frozen=True)
@@ -90,9 +93,8 @@ class Uniformity:
 
 def uniformity_from_distances(nn: np.ndarray) -> Uniformity:
     """:class:`Uniformity` of given ``(n,)`` nearest-neighbour distances."""
-    mean = float(nn.mean())
-    std = float(nn.std())
-    return Uniformity(float(np.abs(nn - mean).mean()), std, std / mean if mean > 0 else math.nan, mean)
+    mean, std, m1 = graph_kernels.spread_of(np.ascontiguousarray(nn, dtype=float))
+    return Uniformity(m1, std, std / mean if mean > 0 else math.nan, mean)
 
 
 def uniformity(p: np.ndarray) -> Uniformity:
@@ -107,9 +109,7 @@ def uniformity_m1(p: np.ndarray) -> float:
 
 def swarm_radius_m2(p: np.ndarray) -> float:
     """M2 = max_i ‖p_i − c‖ with c the centroid, metres (SPEC §5)."""
-    p = _positions(p, min_n=1)
-    offset = p - p.mean(axis=0)
-    return float(np.sqrt(np.einsum("nd,nd->n", offset, offset).max()))
+    return graph_kernels.radius_about_centroid(_positions(p, min_n=1))
 
 
 def polarisation_m3(v: np.ndarray, rest_speed: float = 1e-3) -> float:
@@ -122,16 +122,13 @@ def polarisation_m3(v: np.ndarray, rest_speed: float = 1e-3) -> float:
     Returns:
         The polarisation, or NaN when Σ ‖v_i‖ < rest_speed · n (direction meaningless at rest).
     """
-    v = _positions(v, "velocities", min_n=1)
-    total = float(np.sqrt(np.einsum("nd,nd->n", v, v)).sum())
-    if total < rest_speed * v.shape[0]:
-        return math.nan
-    return float(np.linalg.norm(v.sum(axis=0))) / total
+    return graph_kernels.polarisation(_positions(v, "velocities", min_n=1), float(rest_speed))
 
 
 def n_components(p: np.ndarray, r_s: float) -> int:
-    """Number of connected components of the metric graph ‖p_i − p_j‖ < r_s (fragmentation)."""
-    return int(connected_components(metric_graph(_positions(p, min_n=1), r_s))[0])
+    """Number of connected components of the metric graph ‖p_i − p_j‖ < r_s (fragmentation; d-dimensional
+    distances)."""
+    return int(graph_kernels.metric_components(_positions(p, min_n=1), float(r_s)))
 
 
 def min_pairwise_distance(p: np.ndarray) -> float:
@@ -162,7 +159,7 @@ def herding_fraction(herding_mask: np.ndarray | None) -> float:
     """Fraction of robots in the herding (boundary) role, mean(ς); NaN for ``None`` or empty."""
     if herding_mask is None or np.size(herding_mask) == 0:
         return math.nan
-    return float(np.mean(np.asarray(herding_mask, dtype=bool)))
+    return np.count_nonzero(herding_mask) / np.size(herding_mask)
 
 
 def negotiation_errors(
@@ -183,22 +180,13 @@ def negotiation_errors(
 
 
 def _max_deviation(x: np.ndarray, ref: np.ndarray) -> float:
-    """``max_i ‖x_i − ref‖`` for ``(n, d)`` x and broadcastable ``ref``."""
-    gap = np.asarray(x, dtype=float) - np.asarray(ref, dtype=float)
-    return float(np.sqrt(np.einsum("...d,...d->...", gap, gap).max()))
-
-
-def _circumcircles(points: np.ndarray, simplices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Circumcentres ``(t, 2)`` and circumradii ``(t,)`` of triangles ``points[simplices]``."""
-    a = points[simplices[:, 0]]
-    b = points[simplices[:, 1]] - a
-    c = points[simplices[:, 2]] - a
-    bb = np.einsum("td,td->t", b, b)
-    cc = np.einsum("td,td->t", c, c)
-    det = 2.0 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.stack([c[:, 1] * bb - b[:, 1] * cc, b[:, 0] * cc - c[:, 0] * bb], axis=1) / det[:, None]
-    return a + u, np.sqrt(np.einsum("td,td->t", u, u))
+    """``max_i ‖x_i − ref‖`` for ``(n, d)`` x and ``(d,)`` or ``(n, d)`` ``ref``."""
+    x, ref = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(ref, dtype=float)
+    if ref.ndim == 1:
+        ref = ref.reshape(1, -1)
+    if ref.shape[1:] != x.shape[1:] or ref.shape[0] not in (1, x.shape[0]):
+        raise ValueError(f"a reference of shape {ref.shape} does not fit estimates of shape {x.shape}")
+    return graph_kernels.max_deviation(x, ref)
 
 
 def _triangulate(xy: np.ndarray) -> Delaunay | None:
@@ -211,7 +199,7 @@ def _triangulate(xy: np.ndarray) -> Delaunay | None:
         return None
 
 
-def largest_void(p: np.ndarray, nn: np.ndarray | None = None, tri: Delaunay | None = None) -> float:
+def largest_void(p: np.ndarray, nn: np.ndarray | None = None) -> float:
     """Largest empty circle inside the swarm, relative to the mean nearest-neighbour spacing (2-D).
 
     Every maximal empty circle through three robots is the circumcircle of a Delaunay triangle. A
@@ -233,7 +221,6 @@ def largest_void(p: np.ndarray, nn: np.ndarray | None = None, tri: Delaunay | No
     Args:
         p: ``(n, d)`` positions, metres; only x and y are used.
         nn: optional precomputed ``(n,)`` nearest-neighbour distances of ``p[:, :2]`` (planar).
-        tri: optional precomputed ``Delaunay(p[:, :2])``.
 
     Returns:
         The void ratio (dimensionless); 0 when no circle qualifies; NaN for fewer than three points,
@@ -243,17 +230,11 @@ def largest_void(p: np.ndarray, nn: np.ndarray | None = None, tri: Delaunay | No
     xy = np.ascontiguousarray(p[:, :2])
     nn = nearest_neighbour_distances(xy) if nn is None else nn
     mean_nn = float(np.mean(nn))
-    tri = _triangulate(xy) if tri is None else tri
+    tri = _triangulate(xy)
     if tri is None or not mean_nn > 0:
         return math.nan
-    centre, radius = _circumcircles(tri.points, tri.simplices)
-    hull = tri.convex_hull
-    start, edge = tri.points[hull[:, 0]], tri.points[hull[:, 1]] - tri.points[hull[:, 0]]
-    normal = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.linalg.norm(edge, axis=1)[:, None]
-    normal *= np.sign(np.einsum("hd,hd->h", normal, tri.points.mean(axis=0) - start))[:, None]  # inward
-    depth = (centre @ normal.T - np.einsum("hd,hd->h", normal, start)).min(axis=1)  # (t,) to the hull
-    inside = (depth >= radius - VOID_HULL_SLACK * mean_nn) & np.isfinite(radius)
-    return float(radius[inside].max() / mean_nn) if inside.any() else 0.0
+    return float(graph_kernels.largest_void_ratio(tri.points, tri.simplices, tri.convex_hull, mean_nn,
+                                                  VOID_HULL_SLACK))
 
 
 def settle_time(
@@ -310,11 +291,8 @@ def snapshot(
 ) -> dict[str, float]:
     """All scalar metrics of one instant, keyed by :data:`SNAPSHOT_KEYS`.
 
-    In 2-D one Delaunay triangulation serves everything: the nearest neighbour of a robot is one of its
-    Delaunay neighbours, and the r_s-graph has the same components as the Delaunay edges shorter than
-    r_s (the Euclidean minimum spanning tree is a Delaunay subgraph), so no O(n·k) pair list is built.
-    In 3-D (where the triangulation, of x and y, serves the void only) and for degenerate layouts a
-    ``cKDTree`` is used instead.
+    The nearest neighbours and the components come from compiled kernels (:func:`nearest_neighbour_distances`,
+    :func:`n_components`), the void from one Delaunay triangulation of x and y (:func:`largest_void`).
 
     Args:
         positions: ``(n, d)`` positions, metres.
@@ -323,7 +301,7 @@ def snapshot(
         herding: optional ``(n,)`` bool role flags ς.
         p_hat, v_hat: optional ``(n, d)`` virtual-centre estimates.
         p_ref, v_ref: ``(d,)`` reference for the negotiation errors (each error needs both of its inputs).
-        void: compute the void measure (``False`` gives NaN; saves the triangulation in 3-D only).
+        void: compute the void measure (``False`` gives NaN and saves the triangulation).
 
     Returns:
         ``{"m1", "m1_std", "m1_cv", "m2", "m3", "components", "min_distance", "mean_nn", "void",
@@ -331,14 +309,8 @@ def snapshot(
         input is missing.
     """
     p = _positions(positions)
-    tri = _triangulate(np.ascontiguousarray(p[:, :2])) if void or p.shape[1] == 2 else None
-    planar_nn = None
-    if tri is not None and tri.coplanar.size == 0:  # coincident robots are left out of a triangulation
-        planar_nn, planar_components = _delaunay_neighbours(tri, r_s)
-    if planar_nn is not None and p.shape[1] == 2:
-        nn, components = planar_nn, planar_components
-    else:
-        nn, components = _tree_neighbours(p, r_s)
+    nn = nearest_neighbour_distances(p)
+    components = n_components(p, r_s)
     u = uniformity_from_distances(nn)
     return {
         "m1": u.m1,
@@ -349,53 +321,8 @@ def snapshot(
         "components": float(components),
         "min_distance": float(nn.min()),
         "mean_nn": u.mean,
-        "void": largest_void(p, planar_nn, tri) if void and tri is not None else math.nan,
+        "void": largest_void(p, nn if p.shape[1] == 2 else None) if void else math.nan,
         "herding_fraction": herding_fraction(herding),
         "negotiation_pos_error": math.nan if p_hat is None or p_ref is None else _max_deviation(p_hat, p_ref),
         "negotiation_vel_error": math.nan if v_hat is None or v_ref is None else _max_deviation(v_hat, v_ref),
     }
-
-
-def _delaunay_neighbours(tri: Delaunay, r_s: float) -> tuple[np.ndarray, int]:
-    """Nearest-neighbour distances ``(n,)`` and r_s-component count from a 2-D triangulation."""
-    simplices = tri.simplices
-    i = np.concatenate([simplices[:, 0], simplices[:, 1], simplices[:, 2]])
-    j = np.concatenate([simplices[:, 1], simplices[:, 2], simplices[:, 0]])
-    gap = tri.points[j] - tri.points[i]
-    length = np.sqrt(np.einsum("ed,ed->e", gap, gap))
-    nn = np.full(tri.points.shape[0], np.inf)
-    np.minimum.at(nn, i, length)
-    np.minimum.at(nn, j, length)
-    short = length < r_s
-    return nn, 1 if short.all() else _count_components(nn.size, i[short], j[short])
-
-
-def _tree_neighbours(p: np.ndarray, r_s: float) -> tuple[np.ndarray, int]:
-    """Nearest-neighbour distances ``(n,)`` and r_s-component count from a ``cKDTree``."""
-    tree = cKDTree(p)
-    nn = tree.query(p, k=2)[0][:, 1]
-    pairs = tree.query_pairs(r_s, output_type="ndarray")
-    if pairs.size:
-        gap = p[pairs[:, 0]] - p[pairs[:, 1]]
-        pairs = pairs[np.einsum("kd,kd->k", gap, gap) < r_s**2]
-    return nn, _count_components(p.shape[0], pairs[:, 0], pairs[:, 1])
-
-
-def _count_components(n: int, i: np.ndarray, j: np.ndarray) -> int:
-    """Connected components of the undirected graph on n nodes with edges ``(i[e], j[e])``.
-
-    Vectorised union-find: every root hooks onto the smallest root it shares an edge with, then labels
-    are compressed by pointer jumping; a handful of rounds for swarm graphs, no sparse matrix built.
-    """
-    label = np.arange(n)
-    while True:
-        li, lj = label[i], label[j]
-        cross = li != lj
-        if not cross.any():
-            return int(np.count_nonzero(label == np.arange(n)))
-        np.minimum.at(label, np.maximum(li, lj)[cross], np.minimum(li, lj)[cross])
-        while True:
-            jumped = label[label]
-            if np.array_equal(jumped, label):
-                break
-            label = jumped
