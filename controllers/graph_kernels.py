@@ -533,6 +533,27 @@ def live_centroids_into(positions: np.ndarray, alive: np.ndarray, fallback: np.n
 
 
 @numba.njit(cache=True, nogil=True)
+def climb_references_into(t: np.ndarray, start: np.ndarray, takeoff: np.ndarray, rate: float, altitude: float,
+                          out: np.ndarray) -> None:
+    """The take-off schedule's altitude references (``tasks.MissionTask.altitude_reference``), into ``out``.
+
+    Each drone climbs from its start height at ``rate`` from its take-off time and stops at ``altitude`` (or
+    stays at its start, if higher): ``z_ref = min(z0 + rate · max(t − t_takeoff, 0), max(z0, altitude))``.
+
+    Args:
+        t: ``(B,)`` episode times, s; start: ``(B, n)`` start heights (any strides); takeoff: ``(B, n)`` take-off
+            times, s; rate: climb speed; altitude: cruise altitude.
+        out: ``(B, n)`` float64.
+    """
+    worlds, n = start.shape
+    for w in range(worlds):
+        for a in range(n):
+            z0 = start[w, a]
+            climbed = rate * max(t[w] - takeoff[w, a], 0.0)
+            out[w, a] = min(z0 + climbed, max(z0, altitude))
+
+
+@numba.njit(cache=True, nogil=True)
 def termination_flags(
     i: np.ndarray, j: np.ndarray, distance: np.ndarray, positions: np.ndarray, altitude: np.ndarray,
     crashed: np.ndarray, alive: np.ndarray, failing: np.ndarray, enabled: bool, collision_distance: float,
@@ -1127,7 +1148,7 @@ GRAPH_KERNELS = (dense_world_edges, cell_world_edges, world_edges, negotiation_s
                  reference_forcing_into, termination_flags, shepherding_on_observations, line_of_sight_edges,
                  fill_observations, reward_terms_into, sample_references_into, live_centroids_into, swarm_control_step,
                  nearest_distances_into, metric_components, largest_void_ratio, spread_of, radius_about_centroid,
-                 polarisation, max_deviation)
+                 polarisation, max_deviation, climb_references_into)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -1173,6 +1194,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
         polarisation(p, 1e-3)
         max_deviation(p, p[:1])
     spread_of(rows)
+    climb_references_into(rows, np.zeros((1, 1, 3))[..., 2], x[:, :1], 1.0, 1.0, x[:, :1].copy())
     largest_void_ratio(np.eye(3)[:, :2].copy(), np.zeros((1, 3), dtype=np.int32), np.zeros((1, 2), dtype=np.int32),
                        1.0, 0.5)
     none, reference = flags[:0], np.zeros((0, 1, 2))

@@ -180,13 +180,16 @@ def shipped_path(name: str) -> Path:
 
 
 class LearnedPolicy:
-    """A learned actor with the batched policy call shape (reads the local observation only).
+    """A learned actor with the batched policy call shape (reads the local observation only: ``reads_view`` is
+    False).
 
     Args:
         actor: the actor network.
         name: label in tables and figures.
         info: the checkpoint's stored info (training settings), kept for reports.
     """
+
+    reads_view = False
 
     def __init__(self, actor: MLPActor, name: str = "learned", info: dict[str, Any] | None = None) -> None:
         self.actor = actor.eval()

@@ -5,6 +5,9 @@
     policy.reset(view)                 # once per episode (view: the env's SwarmView; may be None)
     actions = policy(obs, view)        # every step; obs (n, obs_dim) float32 -> actions (n, 2)
 
+A policy whose ``reads_view`` is False is called with ``view=None`` by the runners (building a view copies the
+swarm state, about 20 µs a step at n = 50); :func:`reads_view` says which, True for a policy without the flag.
+
 A learned policy is any object with this call shape. What each scripted policy reads:
 
 - :class:`ShepherdingPolicy`: the local observation only (layout in
@@ -87,6 +90,11 @@ class Policy(Protocol):
         ...
 
 
+def reads_view(policy: Policy) -> bool:
+    """Whether ``policy`` reads the ``view`` argument on its steps (its ``reads_view``; True when it has none)."""
+    return bool(getattr(policy, "reads_view", True))
+
+
 def _require_view(view: SwarmView | None, who: str) -> SwarmView:
     if view is None:
         raise ValueError(f"{who} reads the full swarm state: call it as policy(obs, view) with the env's "
@@ -132,6 +140,11 @@ class ShepherdingPolicy:
         self._gains = np.array([p.kappa1, p.kappa2, p.kappa3, p.kappa4, p.epsilon, p.r_b, p.r_s, 0.0])
         self._roles: np.ndarray | None = None  # held roles ς (params.role_hold > 0 only)
         self._pending: np.ndarray | None = None
+
+    @property
+    def reads_view(self) -> bool:
+        """The observation alone serves the law, unless it runs from the state or holds roles (dt from the view)."""
+        return self.from_state or self.params.role_hold > 0.0
 
     def reset(self, view: SwarmView | None = None) -> None:
         """Stateless with the paper's law (the negotiation runs in the env, as each drone's communication
@@ -220,6 +233,7 @@ class RandomPolicy:
     """
 
     name = "random"
+    reads_view = False
 
     def __init__(self, low: np.ndarray, high: np.ndarray, n: int, rng: np.random.Generator) -> None:
         self.low, self.high = np.asarray(low, dtype=np.float32), np.asarray(high, dtype=np.float32)

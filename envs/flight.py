@@ -52,7 +52,7 @@ import numpy as np
 from herdsim.controllers.base import PAPER, check_choice, check_range
 from herdsim.controllers.comms import CommsParams
 from herdsim.controllers.negotiation import MAX_INIT_TIME, NegotiationParams, VirtualCentre, stable_substeps
-from herdsim.controllers.policies import ControllerPolicy, Policy, ShepherdingPolicy
+from herdsim.controllers.policies import ControllerPolicy, Policy, ShepherdingPolicy, reads_view
 from herdsim.controllers.registry import CONTROLLERS, make_controller
 from herdsim.controllers.sensing import SensingParams
 from herdsim.controllers.shepherding import ShepherdingParams
@@ -271,6 +271,7 @@ class FlightMission:
                             else float("inf"))
         """When the reference starts to move, s (inf for the aggregate flight)."""
         self.policy = flight_policy(config, self.env_config)
+        self._reads_view = reads_view(self.policy)
         self.obs: np.ndarray | None = None
         self._lost = np.zeros(n, dtype=bool)
 
@@ -313,7 +314,7 @@ class FlightMission:
         Raises:
             SimulationUnstable: MuJoCo diverged (the core ended the episode with the state before the step).
         """
-        result = self.core.step(self.policy(self.obs, self.core.view()))
+        result = self.core.step(self.policy(self.obs, self.core.view() if self._reads_view else None))
         reason = result.info.get("truncation_reason")
         if reason is not None and reason != TIME_LIMIT:
             raise SimulationUnstable(reason)

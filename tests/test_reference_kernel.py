@@ -108,3 +108,29 @@ def test_a_reference_row_is_read_only():
     row = ToTarget(np.zeros(2), np.ones(2)).kernel_row
     with pytest.raises(ValueError, match="read-only"):
         row[0] = 2.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), worlds=st.sampled_from([0, 1, 5]), n=st.sampled_from([2, 10, 50]),
+       ground=st.sampled_from([0.0, 30.0]))
+def test_the_take_off_schedule_equals_numpy(seed, worlds, n, ground):
+    """``MissionTask.altitude_reference`` (compiled) against its numpy formula: before, during and after each
+    batch's climb, drones starting above the cruise altitude, one episode (``worlds = 0``) and a batch."""
+    from herdsim.envs.benchmark.tasks import Episode, Episodes, MissionTask
+
+    rng = np.random.default_rng(seed)
+    task = MissionTask(batch_size=3, batch_interval=1.5)
+
+    def episode() -> Episode:
+        e = task.episode(rng, n=n, scenario=None, r_s=8.4, altitude=20.0, ground=ground)
+        e.positions[:, 2] += rng.uniform(0.0, 5.0, n)  # uneven start heights (some above 20 m when ground = 30)
+        return e
+
+    episodes = episode() if worlds == 0 else Episodes.stack([episode() for _ in range(worlds)])
+    for t in rng.uniform(0.0, 40.0, 4):
+        times = t if worlds == 0 else t + rng.uniform(0.0, 3.0, worlds)
+        got = task.altitude_reference(times, episodes, 20.0)
+        expected = oracle.climb_reference(episodes.positions[..., 2], episodes.takeoff_time, times, task.climb_rate,
+                                          20.0)
+        assert got.shape == expected.shape
+        np.testing.assert_array_equal(got, expected)

@@ -66,7 +66,12 @@ import numpy as np
 
 from herdsim.controllers.base import Reference, ReferenceSample, check_choice, check_range, sample_reference
 from herdsim.controllers.graph import NeighbourGraph
-from herdsim.controllers.graph_kernels import live_centroids_into, reward_terms_into, termination_flags
+from herdsim.controllers.graph_kernels import (
+    climb_references_into,
+    live_centroids_into,
+    reward_terms_into,
+    termination_flags,
+)
 from herdsim.controllers.negotiation import reference_samples
 from herdsim.envs.benchmark.scenarios import (
     INFORMED_FRACTION,
@@ -604,9 +609,12 @@ class MissionTask(TrackTask):
         return Episode(self._lift(xy, start_z), informed, reference, centroid, takeoff)
 
     def altitude_reference(self, t: float, episode: Episode, altitude: float) -> np.ndarray:
-        start = episode.positions[..., 2]
-        climbed = self.climb_rate * np.maximum(np.asarray(t, dtype=float)[..., None] - episode.takeoff_time, 0.0)
-        return np.minimum(start + climbed, np.maximum(start, altitude))
+        start, takeoff = episode.positions[..., 2], episode.takeoff_time
+        out = np.empty(start.shape)
+        climb_references_into(np.asarray(t, dtype=float).reshape(-1), start.reshape(-1, start.shape[-1]),
+                              takeoff.reshape(-1, takeoff.shape[-1]), float(self.climb_rate), float(altitude),
+                              out.reshape(-1, out.shape[-1]))
+        return out
 
     def horizontal_gate(self, z: np.ndarray, altitude: float, ground: float | None,
                         t: np.ndarray | None = None) -> np.ndarray:

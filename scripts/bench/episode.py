@@ -14,7 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from herdsim.controllers.policies import SCRIPTED_POLICIES, Policy, RandomPolicy, SwarmView, scripted_policy
+from herdsim.controllers.policies import (
+    SCRIPTED_POLICIES,
+    Policy,
+    RandomPolicy,
+    SwarmView,
+    reads_view,
+    scripted_policy,
+)
 from herdsim.envs.benchmark import metrics
 from herdsim.envs.benchmark.score import episode_cost
 from herdsim.envs.core import SingleWorldCore
@@ -109,6 +116,7 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
         obs, _ = core.reset(np.random.default_rng(cell.seed))
         policy = make_policy(cell.policy, core, cell.seed) if policy is None else policy
         policy.reset(core.view(measured=True))  # with sensing noise, state-based laws see measured states
+        needs_view = reads_view(policy)
         sample_every = max(1, round(options.sample_seconds * options.control_rate_hz))
         frame_every = max(1, round(options.control_rate_hz / video_fps))
         samples = [_sample(core)]
@@ -118,7 +126,7 @@ def run_cell(cell: Cell, options: EpisodeOptions, video: str | os.PathLike | Non
             if writer is not None:
                 writer.append(core.render())
             while True:
-                step = core.step(policy(obs, core.view(measured=True)))
+                step = core.step(policy(obs, core.view(measured=True) if needs_view else None))
                 obs = step.obs
                 total += float(step.reward[step.acted].sum()) / core.n
                 collisions += int(step.causes["collision"].sum())

@@ -46,3 +46,10 @@ def sample(ref: object, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, 
         return sample(ref.reference, np.asarray(t, dtype=float) - ref.t0)
     formula = {StraightLine: straight_line, StraightThenCircle: straight_then_circle, ToTarget: to_target}[type(ref)]
     return formula(ref, t)
+
+
+def climb_reference(start: np.ndarray, takeoff: np.ndarray, t: float | np.ndarray, rate: float,
+                    altitude: float) -> np.ndarray:
+    """``MissionTask.altitude_reference``: each drone climbs at ``rate`` from its take-off time to ``altitude``."""
+    climbed = rate * np.maximum(np.asarray(t, dtype=float)[..., None] - takeoff, 0.0)
+    return np.minimum(start + climbed, np.maximum(start, altitude))
