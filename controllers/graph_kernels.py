@@ -554,6 +554,40 @@ def climb_references_into(t: np.ndarray, start: np.ndarray, takeoff: np.ndarray,
 
 
 @numba.njit(cache=True, nogil=True)
+def close_pairs(i: np.ndarray, j: np.ndarray, distance: np.ndarray, positions: np.ndarray, inside: np.ndarray,
+                limit: float) -> np.ndarray:
+    """The pairs of a metric graph nearer than ``limit`` in 3-D with both drones ``inside`` (the flight's
+    collision log, ``FlightMission.collisions``).
+
+    Args:
+        i, j, distance: ``(e,)`` metric edges (each pair both ways) and their planar lengths, a lower bound of the
+            3-D ones; positions: ``(n, d)`` float64; inside: ``(n,)`` bool; limit: the collision distance.
+
+    Returns:
+        ``(k, 2)`` int64 pairs ``i < j`` in edge order, ``‖p_i − p_j‖ < limit``.
+    """
+    keep = np.zeros(i.size, dtype=np.bool_)
+    count = 0
+    for e in range(i.size):
+        a, b = i[e], j[e]
+        if distance[e] < limit and a < b and inside[a] and inside[b]:
+            squared = 0.0
+            for q in range(positions.shape[1]):
+                delta = positions[a, q] - positions[b, q]
+                squared += delta * delta
+            if math.sqrt(squared) < limit:
+                keep[e] = True
+                count += 1
+    out = np.empty((count, 2), dtype=np.int64)
+    k = 0
+    for e in range(i.size):
+        if keep[e]:
+            out[k, 0], out[k, 1] = i[e], j[e]
+            k += 1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def termination_flags(
     i: np.ndarray, j: np.ndarray, distance: np.ndarray, positions: np.ndarray, altitude: np.ndarray,
     crashed: np.ndarray, alive: np.ndarray, failing: np.ndarray, enabled: bool, collision_distance: float,
@@ -1148,7 +1182,7 @@ GRAPH_KERNELS = (dense_world_edges, cell_world_edges, world_edges, negotiation_s
                  reference_forcing_into, termination_flags, shepherding_on_observations, line_of_sight_edges,
                  fill_observations, reward_terms_into, sample_references_into, live_centroids_into, swarm_control_step,
                  nearest_distances_into, metric_components, largest_void_ratio, spread_of, radius_about_centroid,
-                 polarisation, max_deviation, climb_references_into)
+                 polarisation, max_deviation, climb_references_into, close_pairs)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -1194,6 +1228,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
         polarisation(p, 1e-3)
         max_deviation(p, p[:1])
     spread_of(rows)
+    close_pairs(one[:0], one[:0], rows[:0], np.zeros((1, 3)), flags, 1.0)
     climb_references_into(rows, np.zeros((1, 1, 3))[..., 2], x[:, :1], 1.0, 1.0, x[:, :1].copy())
     largest_void_ratio(np.eye(3)[:, :2].copy(), np.zeros((1, 3), dtype=np.int32), np.zeros((1, 2), dtype=np.int32),
                        1.0, 0.5)

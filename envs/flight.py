@@ -51,6 +51,7 @@ import numpy as np
 
 from herdsim.controllers.base import PAPER, check_choice, check_range
 from herdsim.controllers.comms import CommsParams
+from herdsim.controllers.graph_kernels import close_pairs
 from herdsim.controllers.negotiation import MAX_INIT_TIME, NegotiationParams, VirtualCentre, stable_substeps
 from herdsim.controllers.policies import ControllerPolicy, Policy, ShepherdingPolicy, reads_view
 from herdsim.controllers.registry import CONTROLLERS, make_controller
@@ -373,12 +374,7 @@ class FlightMission:
             index = np.flatnonzero(inside)
             return index[metrics.collision_pairs(positions[index], d)]
         graph = ctx.graph
-        close = np.flatnonzero(graph.distance < d)
-        i, j = graph.i[close], graph.j[close]
-        keep = (i < j) & inside[i] & inside[j]
-        i, j = i[keep], j[keep]
-        hit = np.linalg.norm(positions[i] - positions[j], axis=1) < d
-        return np.column_stack([i[hit], j[hit]])
+        return close_pairs(graph.i, graph.j, graph.distance, np.ascontiguousarray(positions), inside, float(d))
 
     def crashed(self) -> np.ndarray:
         """``(n,)`` drones lost to a crash (hit the ground, flipped, out of the arena: the core ended them), or

@@ -185,3 +185,19 @@ def test_the_approximate_bearing_is_within_its_stated_error():
     error = np.abs(np.angle(np.exp(1j * (got - angle[::50]))))
     assert error.max() < graph_kernels.BEARING_ERROR
     assert graph_kernels.SECTOR_MARGIN >= 2.0 * graph_kernels.BEARING_ERROR
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.sampled_from([2, 20, 200]), spread=st.sampled_from([2.0, 10.0, 40.0]),
+       limit=st.sampled_from([0.5, 3.0]))
+def test_close_pairs_equal_the_numpy_collision_log(seed, n, spread, limit):
+    """The flight's collision pairs (3-D, both drones in the swarm) from the metric graph, against numpy:
+    dense swarms where many pairs are planar-close but apart in height, drones out of the swarm, no pair."""
+    rng = np.random.default_rng(seed)
+    positions = np.column_stack([rng.uniform(0.0, spread, (n, 2)), rng.uniform(10.0, 12.0, n)])
+    graph = metric_graph(positions[:, :2], R_S)
+    inside = rng.random(n) > 0.2
+    got = graph_kernels.close_pairs(graph.i, graph.j, graph.distance, positions, inside, limit)
+    expected = oracle.close_pairs(graph.i, graph.j, graph.distance, positions, inside, limit)
+    assert got.shape == expected.shape and got.dtype == np.int64
+    np.testing.assert_array_equal(got, expected)

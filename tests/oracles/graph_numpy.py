@@ -70,3 +70,14 @@ def build_observations(layout, velocities, altitude_error, centre, positions, lo
         obs[~alive] = 0.0
     np.minimum(obs, OBS_LIMIT, out=obs)
     return np.maximum(obs, -OBS_LIMIT, out=obs)
+
+
+def close_pairs(i: np.ndarray, j: np.ndarray, distance: np.ndarray, positions: np.ndarray, inside: np.ndarray,
+                limit: float) -> np.ndarray:
+    """``graph_kernels.close_pairs`` (the flight's collision log) as array expressions."""
+    close = np.flatnonzero(distance < limit)
+    i, j = i[close], j[close]
+    keep = (i < j) & inside[i] & inside[j]
+    i, j = i[keep], j[keep]
+    hit = np.linalg.norm(positions[i] - positions[j], axis=1) < limit
+    return np.column_stack([i[hit], j[hit]])
