@@ -773,19 +773,40 @@ def nearest_distances_into(positions: np.ndarray, out: np.ndarray) -> None:
 def metric_components(positions: np.ndarray, radius: float) -> int:
     """Connected components of one swarm's metric graph ``‖p_i − p_j‖ < radius`` (d-dimensional distances).
 
+    A union-find over the pairs of adjacent cells of :func:`_grid` (each unordered pair once, as
+    :func:`cell_world_edges` visits them), testing a pair's distance (eq. 2's test, :func:`_is_neighbour`) only
+    when its robots are not yet joined: no edge list is built, so a dense swarm costs little more than its pairs'
+    root look-ups.
+
     Args:
-        positions: ``(n, d)`` float64, d ≥ 2; radius: r_s (strict, as eq. 2).
+        positions: ``(n, d)`` float64, d ≥ 2; radius: r_s (strict, as eq. 2). Robots whose x or y is not finite
+            count as isolated.
 
     Returns:
         The number of components (every robot counts, each isolated one as its own).
     """
     n = positions.shape[0]
-    i, j, _, _ = world_edges(positions.reshape(1, n, positions.shape[1]), np.ones((1, n), dtype=np.bool_), radius)
+    threshold = radius * radius * (1.0 + 1e-12)
     parent = np.arange(n)
-    for e in range(i.size):
-        ra, rb = _root(parent, i[e]), _root(parent, j[e])
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
+    _, start, members, gx, gy = _grid(positions, np.ones(n, dtype=np.bool_), radius)
+    for cx in range(gx):
+        for cy in range(gy):
+            c = cx * gy + cy
+            for k in range(start[c], start[c + 1]):
+                a = members[k]
+                for step in range(len(FORWARD_CELLS) + 1):
+                    if step == 0:  # the cell itself: the robots after a
+                        lo, hi = k + 1, start[c + 1]
+                    else:
+                        x, y = cx + FORWARD_CELLS[step - 1][0], cy + FORWARD_CELLS[step - 1][1]
+                        if x >= gx or y < 0 or y >= gy:
+                            continue
+                        lo, hi = start[x * gy + y], start[x * gy + y + 1]
+                    for m in range(lo, hi):
+                        b = members[m]
+                        ra, rb = _root(parent, a), _root(parent, b)
+                        if ra != rb and _is_neighbour(positions, a, b, radius, threshold):
+                            parent[max(ra, rb)] = min(ra, rb)
     count = 0
     for a in range(n):
         count += parent[a] == a
