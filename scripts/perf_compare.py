@@ -16,6 +16,8 @@ Cases (``--cases``), each scripted (the shepherding law on the observations):
 * ``parallel:BACKEND:N`` / ``gym:BACKEND:N``: one world behind PettingZoo's ``ParallelEnv`` or the Gymnasium
   env, agent-steps/s (episodes reset as they end);
 * ``mission``: the 50-drone flight of ``herdsim fly`` from 12 s on (airborne, aggregating), real-time factor;
+* ``fly``: the same with what ``FlightMission.run`` adds to every step: the collision check, and the metrics row
+  at 10 Hz (real-time factor);
 * ``scheme:LAYOUT:N``: the shepherding scheme of ``herdsim perf pointmass`` on its held ``start`` or ``settled``
   layout of N point masses (no env), control steps/s;
 * ``metrics:N``: ``metrics.snapshot`` (every swarm metric, the void included: what a flight records at 10 Hz and
@@ -107,7 +109,7 @@ def _single_case(api: str, backend: str, n: int) -> Callable[[float], float]:
     return run
 
 
-def _mission_case() -> Callable[[float], float]:
+def _mission_case(recorded: bool = False) -> Callable[[float], float]:
     from herdsim.envs.flight import FlightMission, MissionConfig
 
     mission = FlightMission(MissionConfig(n_drones=50, seconds=600.0))
@@ -115,12 +117,17 @@ def _mission_case() -> Callable[[float], float]:
     for _ in range(600):  # 12 s: airborne and aggregating
         mission.step()
     dt = mission.core.dt
+    stride = max(1, round(mission.config.record_every / dt))
 
     def run(seconds: float) -> float:
         steps, start = 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
             mission.step()
             steps += 1
+            if recorded:
+                mission.collisions()
+                if steps % stride == 0:
+                    mission.record()
         return steps * dt / (time.perf_counter() - start)
 
     return run
@@ -158,9 +165,9 @@ def _scheme_case(layout: str, n: int) -> Callable[[float], float]:
 def parse_case(spec: str) -> tuple:
     """``--cases`` entry → ``(kind, *arguments)``; ``ValueError`` saying the accepted forms if malformed."""
     kind, *rest = spec.split(":")
-    forms = ("use vec:BACKEND:WORLDS:N, parallel:BACKEND:N, gym:BACKEND:N, mission (BACKEND pointmass or mujoco), "
+    forms = ("use vec:BACKEND:WORLDS:N, parallel:BACKEND:N, gym:BACKEND:N, mission, fly (BACKEND pointmass or mujoco), "
              "scheme:LAYOUT:N (LAYOUT start or settled) or metrics:N")
-    shapes = {"vec": 3, "parallel": 2, "gym": 2, "mission": 0, "scheme": 2, "metrics": 1}
+    shapes = {"vec": 3, "parallel": 2, "gym": 2, "mission": 0, "fly": 0, "scheme": 2, "metrics": 1}
     names = ("start", "settled") if kind == "scheme" else ("pointmass", "mujoco")
     if shapes.get(kind) != len(rest) or (rest and kind != "metrics" and rest[0] not in names):
         raise ValueError(f"unknown case {spec!r}: {forms}")
@@ -180,8 +187,8 @@ def make_case(spec: str) -> Callable[[float], float]:
     kind, *arguments = parse_case(spec)
     if kind == "vec":
         return _vector_case(*arguments)
-    if kind == "mission":
-        return _mission_case()
+    if kind in ("mission", "fly"):
+        return _mission_case(recorded=kind == "fly")
     if kind == "scheme":
         return _scheme_case(*arguments)
     if kind == "metrics":

@@ -46,7 +46,7 @@ def test_compare_against_head_gives_one_row_per_case_and_cleans_up():
 
 
 @pytest.mark.parametrize("case", ["vec:pointmass:0:5", "vec:pointmass:2", "gym:mujocco:5", "parallel:pointmass:x",
-                                  "mission:5", "train:pointmass:5", "scheme:crowded:20", "scheme:settled",
+                                  "mission:5", "fly:50", "train:pointmass:5", "scheme:crowded:20", "scheme:settled",
                                   "scheme:pointmass:20", "metrics", "metrics:x", "metrics:0", "metrics:pointmass:5"])
 def test_malformed_cases_are_refused_naming_the_forms(case):
     with pytest.raises(ValueError, match=r"vec:BACKEND:WORLDS:N|at least 1"):
