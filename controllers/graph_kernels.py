@@ -1228,12 +1228,13 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                                 np.zeros((1, 2), dtype=np.float32))
     line_of_sight_edges(one, x, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_), one.copy())
     flags = np.ones(1, dtype=np.bool_)
-    planar = np.zeros((1, 1, 3))[..., :2]  # the core's positions and velocities: strided views
-    reward_terms_into(planar, planar, np.zeros((1, 1, 2)), np.zeros((1, 1)), flags[None], flags[None], flags[None],
-                      x, x, one[:0], rows[:0], one[:0], one[:0], np.ones(10), 1.0, 1.0, 1.0, 1.0, 1.0,
-                      np.zeros((10, 1, 1)))
+    # the core's positions and velocities: strided views (two drones: numpy calls a view of one drone contiguous,
+    # and numba would compile the strided signature at the first env step)
+    planar, pair = np.zeros((1, 2, 3))[..., :2], np.ones((1, 2), dtype=np.bool_)
+    reward_terms_into(planar, planar, np.zeros((1, 2, 2)), np.zeros((1, 2)), pair, pair, pair, x, x, one[:0], rows[:0],
+                      one[:0], one[:0], np.ones(10), 1.0, 1.0, 1.0, 1.0, 1.0, np.zeros((10, 1, 2)))
     sample_references_into(np.zeros((1, REFERENCE_ROW)), np.zeros((1, 1)), *(np.zeros((1, 1, 0)),) * 3)
-    live_centroids_into(planar, flags[None], x, x.copy())
+    live_centroids_into(planar, pair, x, x.copy())
     fill_observations(np.zeros((1, 3)), rows, x, x, x, x, flags, flags, one, one, x, one, np.zeros((0, 2)),
                       np.arange(15, dtype=np.int64).reshape(3, 5) + 10, 25, 1e6, np.zeros((1, 26), dtype=np.float32))
     negotiation_coefficients(one, flags, True, 1.0, 1.0, rows.copy(), rows.copy(), rows.copy(), rows.copy())
