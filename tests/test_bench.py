@@ -209,3 +209,37 @@ def test_lossy_radio_episode_is_seeded():
             obs = core.step(np.zeros((8, 2))).obs
         runs.append(obs)
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_the_harness_builds_a_view_only_for_policies_that_read_it():
+    """``reads_view``: a policy that declares it False gets ``view=None`` on every step (no state copied); one
+    without the flag (any user's object) gets the env's ``SwarmView`` each step, of the current state."""
+    from herdsim.controllers.policies import ShepherdingPolicy, SwarmView, reads_view
+
+    class Recorder:
+        name = "recorder"
+
+        def __init__(self, flag: bool | None) -> None:
+            if flag is not None:
+                self.reads_view = flag
+            self.views: list = []
+            self.law = ShepherdingPolicy()
+
+        def reset(self, view=None) -> None:
+            pass
+
+        def __call__(self, obs, view=None):
+            self.views.append(view)
+            return self.law(obs)
+
+    for flag in (False, None):
+        policy = Recorder(flag)
+        row = run_cell(Cell("shepherding", "aggregate", None, 6, 0, "pointmass"), EpisodeOptions(episode_seconds=1.0),
+                       policy=policy)
+        assert len(policy.views) == row["steps"] == 50
+        if flag is False:
+            assert all(view is None for view in policy.views)
+        else:
+            assert all(isinstance(view, SwarmView) for view in policy.views)
+            assert policy.views[-1].time == pytest.approx(49 * 0.02)  # the state the step acted on
+    assert not reads_view(ShepherdingPolicy()) and reads_view(ShepherdingPolicy(from_state=True))

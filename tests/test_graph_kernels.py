@@ -201,3 +201,41 @@ def test_close_pairs_equal_the_numpy_collision_log(seed, n, spread, limit):
     expected = oracle.close_pairs(graph.i, graph.j, graph.distance, positions, inside, limit)
     assert got.shape == expected.shape and got.dtype == np.int64
     np.testing.assert_array_equal(got, expected)
+
+
+def test_the_warm_up_covers_every_signature_the_envs_step_with():
+    """After ``warm_up`` (in a fresh process) the first steps of the Gymnasium, PettingZoo, vector and MuJoCo
+    envs and a flight's metrics row add no kernel signature: with an empty cache none of them compiles (a
+    missed signature cost the first ``env.step`` 2.3 s of compiling)."""
+    import subprocess
+    import sys
+
+    script = """
+import numba, numpy as np, gymnasium, herdsim.envs
+from herdsim.controllers import graph_kernels as g, flight_kernels as f
+from herdsim.controllers.policies import ShepherdingPolicy
+from herdsim.envs.benchmark import metrics
+from herdsim.envs.pettingzoo_env import HerdParallelEnv
+from herdsim.envs.vector_env import HerdVectorEnv
+g.warm_up(); f.warm_up()
+def signatures():
+    return {name: len(k.signatures) for mod in (g, f) for name, k in vars(mod).items()
+            if isinstance(k, numba.core.registry.CPUDispatcher)}
+gym, pz = gymnasium.make("herdsim/Aggregate-v0", n_drones=20), HerdParallelEnv(n_drones=20)
+vec, mj = HerdVectorEnv(num_envs=4, n_drones=20, task="aggregate"), HerdParallelEnv(n_drones=10, backend="mujoco")
+gym.reset(seed=0); pz.reset(seed=0); vobs, _ = vec.reset(seed=0); mj.reset(seed=0)
+before = signatures()
+gym.step(gym.action_space.sample())
+pz.step({a: np.zeros(2, np.float32) for a in pz.agents})
+vec.step(ShepherdingPolicy()(vobs.reshape(80, -1)).reshape(4, 20, -1))
+mj.step({a: np.zeros(2, np.float32) for a in mj.agents})
+p = np.random.default_rng(0).uniform(0, 20, (30, 3))
+metrics.snapshot(p[:, :2], p[:, :2], 8.4, herding=p[:, 0] > 5, p_hat=p[:, :2], v_hat=p[:, :2], p_ref=np.zeros(2),
+                 v_ref=np.zeros(2))
+metrics.min_pairwise_distance(p)
+after = signatures()
+print({name: (before.get(name), count) for name, count in after.items() if before.get(name) != count})
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "{}", done.stdout
