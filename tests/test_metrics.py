@@ -225,5 +225,8 @@ def test_bad_shapes_raise():
         metrics.nearest_neighbour_distances(np.zeros(5))
     with pytest.raises(ValueError, match="n >= 2"):
         metrics.snapshot(np.zeros((1, 2)), np.zeros((1, 2)), 8.4)
+    for r_s in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError, match="sensing range must be a positive distance"):
+            metrics.snapshot(np.eye(3)[:, :2], np.zeros((3, 2)), r_s)
     with pytest.raises(ValueError, match="equal-length"):
         metrics.settle_time(np.arange(3.0), np.arange(4.0), 0.1)

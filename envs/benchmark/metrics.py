@@ -128,7 +128,10 @@ def polarisation_m3(v: np.ndarray, rest_speed: float = 1e-3) -> float:
 def n_components(p: np.ndarray, r_s: float) -> int:
     """Number of connected components of the metric graph ‖p_i − p_j‖ < r_s (fragmentation; d-dimensional
     distances)."""
-    return int(graph_kernels.metric_components(_positions(p, min_n=1), float(r_s)))
+    radius = float(r_s)
+    if not radius > 0.0:
+        raise ValueError(f"r_s = {r_s!r} is invalid: the sensing range must be a positive distance (m)")
+    return int(graph_kernels.metric_components(_positions(p, min_n=1), radius))
 
 
 def min_pairwise_distance(p: np.ndarray) -> float:
