@@ -102,7 +102,8 @@ def test_rllib_ppo_with_one_policy_for_every_drone():
     env-steps shared by every drone, no remote env runners): drones collide and leave inside the
     iteration's four episodes, RLlib takes each one's end as that agent's own end (fewer agent-steps than
     env-steps) and the swarm flies on; the learner's losses are finite and the shared module acts for any
-    drone."""
+    drone. RLlib's exploration is random from run to run: where an iteration loses no drone the test trains up
+    to two more (the README's example is one iteration)."""
     pytest.importorskip("ray.rllib")
     torch = pytest.importorskip("torch")
 
@@ -125,12 +126,16 @@ def test_rllib_ppo_with_one_policy_for_every_drone():
         algo = config.build_algo()
         result = algo.train()      # agent-steps per drone: result["env_runners"]["num_agent_steps_sampled"]
         # --- checks ---
-        runners = result["env_runners"]
-        env_steps = int(runners["num_env_steps_sampled"])
-        per_drone = {agent: int(steps) for agent, steps in runners["num_agent_steps_sampled"].items()}
-        assert env_steps >= 2000 and runners["num_episodes"] >= 3
-        assert sorted(per_drone) == sorted(f"drone_{i}" for i in range(10))
-        assert min(per_drone.values()) < env_steps, "no drone left: the test no longer covers agent loss"
+        for attempt in range(3):  # RLlib's exploration differs from run to run (its sampling is not seeded, nor
+            runners = result["env_runners"]  # the order of its agent sets): after an iteration that lost no
+            env_steps = int(runners["num_env_steps_sampled"])  # drone (it happened once), train another
+            per_drone = {agent: int(steps) for agent, steps in runners["num_agent_steps_sampled"].items()}
+            assert env_steps >= 2000 and runners["num_episodes"] >= 3
+            assert sorted(per_drone) == sorted(f"drone_{i}" for i in range(10))
+            if min(per_drone.values()) < env_steps or attempt == 2:
+                break
+            result = algo.train()
+        assert min(per_drone.values()) < env_steps, "no drone left in 3 iterations: the test no longer covers loss"
         losses = result["learners"]["drones"]
         assert all(np.isfinite(float(losses[k])) for k in ("policy_loss", "vf_loss", "total_loss"))
         module = algo.get_module("drones")
