@@ -712,7 +712,6 @@ def reward_terms_into(
             out[9, w, a] = (0.0 if terminated[w, a] else 1.0) * (weights[9] * scale)
 
 
-
 @numba.njit(cache=True, nogil=True)
 def nearest_distances_into(positions: np.ndarray, out: np.ndarray) -> None:
     """Each robot's distance to its nearest other robot, ``min_{k≠i} ‖p_i − p_k‖`` (the metrics' d_i), into ``out``.
