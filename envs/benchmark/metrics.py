@@ -1,10 +1,10 @@
 """Swarm metrics as plain functions of positions and velocities (SPEC §5).
 
 Every backend, script and RL env computes its numbers here. Inputs are ``(n, d)`` arrays (d = 2 or 3,
-metres and m/s); no ``n × n`` matrix is built beyond the 64 robots of the dense edge table. The nearest
-neighbours, the components and the void's circles are compiled kernels (:mod:`herdsim.controllers.graph_kernels`:
-a grid of cells, the core's metric edges, one pass over the triangles), the triangulation is scipy's
-``Delaunay``; their numpy/scipy versions are the test oracle (``tests/oracles/metrics_numpy.py``).
+metres and m/s); nothing builds an ``n × n`` matrix. The nearest neighbours, the components, the void's
+circles and M1–M3 are compiled kernels (:mod:`herdsim.controllers.graph_kernels`: a grid of cells searched in
+rings, a union-find over the grid's adjacent-cell pairs, one pass over the triangles), the triangulation is
+scipy's ``Delaunay``; their numpy/scipy versions are the test oracle (``tests/oracles/metrics_numpy.py``).
 :func:`snapshot` computes every scalar at once with stable key names; backends record it over time.
 """
 
