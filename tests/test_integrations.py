@@ -126,9 +126,9 @@ def test_rllib_ppo_with_one_policy_for_every_drone():
         algo = config.build_algo()
         result = algo.train()      # agent-steps per drone: result["env_runners"]["num_agent_steps_sampled"]
         # --- checks ---
-        for attempt in range(3):  # RLlib's exploration differs from run to run (its sampling is not seeded, nor
-            runners = result["env_runners"]  # the order of its agent sets): after an iteration that lost no
-            env_steps = int(runners["num_env_steps_sampled"])  # drone (it happened once), train another
+        for attempt in range(3):  # RLlib's exploration differs from run to run (the example seeds only the
+            runners = result["env_runners"]  # env): after an iteration that lost no drone (it happened once),
+            env_steps = int(runners["num_env_steps_sampled"])  # train another
             per_drone = {agent: int(steps) for agent, steps in runners["num_agent_steps_sampled"].items()}
             assert env_steps >= 2000 and runners["num_episodes"] >= 3
             assert sorted(per_drone) == sorted(f"drone_{i}" for i in range(10))
