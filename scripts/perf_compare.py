@@ -169,17 +169,17 @@ def parse_case(spec: str) -> tuple:
              "scheme:LAYOUT:N (LAYOUT start or settled) or metrics:N")
     shapes = {"vec": 3, "parallel": 2, "gym": 2, "mission": 0, "fly": 0, "scheme": 2, "metrics": 1}
     names = ("start", "settled") if kind == "scheme" else ("pointmass", "mujoco")
-    if shapes.get(kind) != len(rest) or (rest and kind != "metrics" and rest[0] not in names):
+    named = kind in ("vec", "parallel", "gym", "scheme")  # the first field names a backend or a layout
+    if shapes.get(kind) != len(rest) or (named and rest[0] not in names):
         raise ValueError(f"unknown case {spec!r}: {forms}")
-    if kind == "metrics":
-        rest = ["", *rest]  # no backend: only a size
+    head, numbers = (rest[:1], rest[1:]) if named else ([], rest)
     try:
-        sizes = [int(x) for x in rest[1:]]
+        sizes = [int(x) for x in numbers]
     except ValueError:
         raise ValueError(f"case {spec!r}: worlds and drones must be integers; {forms}") from None
     if any(x < 1 for x in sizes):
         raise ValueError(f"case {spec!r}: worlds and drones must be at least 1")
-    return (kind, *sizes) if kind == "metrics" else (kind, *rest[:1], *sizes)
+    return (kind, *head, *sizes)
 
 
 def make_case(spec: str) -> Callable[[float], float]:
