@@ -172,22 +172,53 @@ def _is_neighbour(positions: np.ndarray, a: int, b: int, radius: float, threshol
 
 
 @numba.njit(cache=True, nogil=True)
+def _first_above(members: np.ndarray, lo: int, hi: int, a: int) -> int:
+    """The first index in ``[lo, hi)`` whose member exceeds ``a`` (``members[lo:hi]`` ascending; hi if none)."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if members[mid] > a:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@numba.njit(cache=True, nogil=True)
 def _higher_neighbours(positions: np.ndarray, cell: np.ndarray, start: np.ndarray, members: np.ndarray, gx: int,
                        gy: int, a: int, radius: float, threshold: float, found: np.ndarray) -> int:
     """Robot ``a``'s neighbours of higher index (in its cell of :func:`_grid` and the 8 around it) into
-    ``found[:k]``, in no particular order; returns k (0 for a robot outside the grid)."""
+    ``found[:k]``, ascending within each cell; returns k (0 for a robot outside the grid).
+
+    Each cell's members are ascending, so its robots above ``a`` are a suffix, found by bisection. The inclusive
+    candidate test is counted, not branched on (a neighbour is a coin flip the CPU cannot predict), and the strict
+    test on the root (rarely false) then compacts the candidates."""
     if cell[a] < 0:  # dead, or not finite
         return 0
     cx, cy = cell[a] // gy, cell[a] % gy
+    ax, ay = positions[a, 0], positions[a, 1]
+    planar = positions.shape[1] == 2
     k = 0
     for x in range(max(cx - 1, 0), min(cx + 2, gx)):
         for y in range(max(cy - 1, 0), min(cy + 2, gy)):
-            for m in range(start[x * gy + y], start[x * gy + y + 1]):
+            end = start[x * gy + y + 1]
+            for m in range(_first_above(members, start[x * gy + y], end, a), end):
                 b = members[m]
-                if b > a and _is_neighbour(positions, a, b, radius, threshold):
-                    found[k] = b
-                    k += 1
-    return k
+                if planar:  # the squares summed from zero, as _is_neighbour sums them (0 + s is s exactly)
+                    dx, dy = positions[b, 0] - ax, positions[b, 1] - ay
+                    squared = dx * dx + dy * dy
+                else:
+                    squared = 0.0
+                    for q in range(positions.shape[1]):
+                        delta = positions[b, q] - positions[a, q]
+                        squared += delta * delta
+                found[k] = b
+                k += squared <= threshold
+    kept = 0
+    for u in range(k):
+        if _is_neighbour(positions, a, found[u], radius, threshold):
+            found[kept] = found[u]
+            kept += 1
+    return kept
 
 
 @numba.njit(cache=True, nogil=True)
@@ -213,55 +244,66 @@ def cell_world_edges(
     """:func:`dense_world_edges` (the same arguments, edges, offsets and order) from a grid of cells per world:
     O(n·k) for k neighbours instead of O(n²), for large worlds.
 
-    One pass over the robots in index order, each testing the robots of higher index in its cell and the 8
-    around it (so each unordered pair once): its neighbours among them, sorted, extend a list of pairs ordered
-    by (lower, higher) robot. Then both directions of each pair, in that order, go to the next free slot of
-    the two robots' rows of the edge list: each row comes out sorted by neighbour without a sort of the edges
-    (a robot's lower neighbours all arrive, in order, before its higher ones). The offsets are taken per
-    direction, as the dense kernel takes them."""
+    Three passes, each writing its arrays front to back except one:
+
+    1. the robots in index order, each testing the robots of higher index in its cell and the 8 around it (so
+       each unordered pair once): its neighbours among them, sorted, are its row of a list of higher neighbours;
+       the edge count of every robot's row of the edge list follows.
+    2. ``j``: both directions of each pair, in (lower, higher) order, go to the next free slot of the two robots'
+       rows. Each row comes out sorted by neighbour without a sort of the edges: a robot's lower neighbours all
+       arrive, in order, before its higher ones. (The only scattered writes: one int64 array.)
+    3. ``i``, the offsets and the lengths, row by row from ``j``. The offset of each direction is taken as the
+       dense kernel takes it, ``p_j − p_i``, and the length from its squares (the same for both directions).
+    """
     worlds, n, d = positions.shape
     nodes = worlds * n
     threshold = radius * radius * (1.0 + 1e-12)
-    found = np.empty(n, dtype=np.int64)  # one robot's higher neighbours
-    lower = np.empty(32 * nodes + 16, dtype=np.int64)  # the pairs: grown if a swarm is denser
-    higher = np.empty_like(lower)
-    pairs = 0
+    higher = np.empty(max(32 * nodes, n) + 16, dtype=np.int64)  # the rows of higher neighbours: grown if denser
+    higher_start = np.zeros(nodes + 1, dtype=np.int64)
     row = np.zeros(nodes + 1, dtype=np.int64)  # each robot's edge count, then its row's start
+    pairs = 0
     for w in range(worlds):
         world = positions[w]
         cell, start, members, gx, gy = _grid(world, alive[w], radius)
         for a in range(n):
-            k = _higher_neighbours(world, cell, start, members, gx, gy, a, radius, threshold, found)
-            while pairs + k > lower.size:
-                lower = np.concatenate((lower, np.empty_like(lower)))
+            if pairs + n > higher.size:  # room for a robot with every other as a neighbour
                 higher = np.concatenate((higher, np.empty_like(higher)))
+            found = higher[pairs:]
+            k = _higher_neighbours(world, cell, start, members, gx, gy, a, radius, threshold, found)
             _sort_prefix(found, k)
-            row[w * n + a + 1] += k
+            node = w * n + a
+            row[node + 1] += k
             for q in range(k):
-                lower[pairs], higher[pairs] = w * n + a, w * n + found[q]
-                row[w * n + found[q] + 1] += 1
-                pairs += 1
+                found[q] += w * n
+                row[found[q] + 1] += 1
+            pairs += k
+            higher_start[node + 1] = pairs
     for r in range(nodes):
         row[r + 1] += row[r]
     count = row[nodes]
-    i = np.empty(count, dtype=np.int64)
     j = np.empty(count, dtype=np.int64)
+    free = row[:-1].copy()
+    for a in range(nodes):
+        for e in range(higher_start[a], higher_start[a + 1]):
+            b = higher[e]
+            j[free[a]] = b
+            free[a] += 1
+            j[free[b]] = a
+            free[b] += 1
+    i = np.empty(count, dtype=np.int64)
     offset = np.empty((count, d))
     distance = np.empty(count)
     flat = positions.reshape(nodes, d)
-    for e in range(pairs):
-        lo, hi = lower[e], higher[e]
-        up, down = row[lo], row[hi]
-        row[lo] += 1
-        row[hi] += 1
-        squared = 0.0
-        for c in range(d):
-            delta = flat[hi, c] - flat[lo, c]
-            offset[up, c] = delta
-            offset[down, c] = flat[lo, c] - flat[hi, c]  # not -delta: -0.0 for a zero offset
-            squared += delta * delta
-        i[up], j[up], i[down], j[down] = lo, hi, hi, lo
-        distance[up] = distance[down] = math.sqrt(squared)
+    for a in range(nodes):
+        for e in range(row[a], row[a + 1]):
+            b = j[e]
+            i[e] = a
+            squared = 0.0
+            for c in range(d):
+                delta = flat[b, c] - flat[a, c]
+                offset[e, c] = delta
+                squared += delta * delta
+            distance[e] = math.sqrt(squared)
     return i, j, offset, distance
 
 
