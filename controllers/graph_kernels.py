@@ -1039,41 +1039,65 @@ SIDE_MARGIN = 1e-9
 (:func:`_unturned_sectors_into`; rounding moves the sides by ~1e-15 of it)."""
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _near_a_side(side: float, tolerance: float) -> bool:
+    return abs(side) <= tolerance
+
+
 @numba.njit(cache=True, nogil=True)
-def _unturned_sectors_into(offset: np.ndarray, n_sectors: int, sector: np.ndarray, exact: np.ndarray) -> int:
+def _unturned_sectors_into(offset: np.ndarray, n_sectors: int, sector: np.ndarray, near: np.ndarray) -> None:
     """Sectors of robots with heading 0 from the side of each sector edge an offset lies on, no bearing.
 
     The sector is the number of sector edges (at 2πq/m, q = 1 … m − 1) an offset's bearing has passed. An
     offset in the upper half-plane (dy > 0) has passed an upper edge (2πq/m < π) when the cross product of the
     edge's direction with it is ≥ 0, and no lower edge; one in the lower half has passed every upper edge, and
     a lower edge on the same sign test. The count is exact wherever no side is within :data:`SIDE_MARGIN` (the
-    rounding of ``atan2`` cannot cross an edge there either). The others (on or next to a sector edge, on the
-    x axis, of a coincident pair, tiny or not finite) are listed in ``exact[:k]`` for atan2; returns k.
+    rounding of ``atan2`` cannot cross an edge there either). ``near[e]`` is set for the others (on or next to a
+    sector edge, on the x axis, of a coincident pair, tiny or not finite), which need atan2.
+
+    The loop reads the offsets through a flat view (numba's 2-D indexing keeps LLVM from vectorising it), and the
+    paper's m = 6 of planar offsets has its own loop, with the five edges' directions as scalars, several times faster
+    than the loop over the edges: the same products and comparisons, so the same sectors.
     """
     cos_edge = np.empty(n_sectors)
     sin_edge = np.empty(n_sectors)
     for q in range(n_sectors):
         cos_edge[q] = math.cos(TWO_PI * q / n_sectors)
         sin_edge[q] = math.sin(TWO_PI * q / n_sectors)
-    k = 0
-    for e in range(offset.shape[0]):
-        dx, dy = offset[e, 0], offset[e, 1]
+    flat, stride, upper_edges = offset.reshape(-1), offset.shape[1], (n_sectors - 1) // 2  # 2q < m: q ≤ (m − 1)/2
+    if n_sectors == 6 and stride == 2:  # a planar graph's offsets: the stride a constant, for the vectoriser
+        c1, c2, c3, c4, c5 = cos_edge[1], cos_edge[2], cos_edge[3], cos_edge[4], cos_edge[5]
+        s1, s2, s3, s4, s5 = sin_edge[1], sin_edge[2], sin_edge[3], sin_edge[4], sin_edge[5]
+        for e in range(sector.size):
+            dx, dy = flat[2 * e], flat[2 * e + 1]
+            scale = max(abs(dx), abs(dy))
+            tolerance = SIDE_MARGIN * scale
+            side1, side2 = c1 * dy - s1 * dx, c2 * dy - s2 * dx
+            side3, side4, side5 = c3 * dy - s3 * dx, c4 * dy - s4 * dx, c5 * dy - s5 * dx
+            near[e] = ((not scale > 1e-150) | _near_a_side(dy, tolerance) | _near_a_side(side1, tolerance)
+                       | _near_a_side(side2, tolerance) | _near_a_side(side3, tolerance)
+                       | _near_a_side(side4, tolerance) | _near_a_side(side5, tolerance))  # also NaN
+            upper = np.int64(side1 >= 0.0) + np.int64(side2 >= 0.0)
+            lower = 2 + np.int64(side3 >= 0.0) + np.int64(side4 >= 0.0) + np.int64(side5 >= 0.0)
+            sector[e] = upper if dy > 0.0 else lower
+        return
+    for e in range(sector.size):
+        dx, dy = flat[stride * e], flat[stride * e + 1]
         scale = max(abs(dx), abs(dy))
         tolerance = SIDE_MARGIN * scale
-        upper = dy > 0.0
-        near = not (scale > 1e-150) or abs(dy) <= tolerance  # also NaN
-        count = 0
-        for q in range(1, n_sectors):
+        close = (not scale > 1e-150) | _near_a_side(dy, tolerance)  # also NaN
+        upper = 0
+        for q in range(1, upper_edges + 1):
             side = cos_edge[q] * dy - sin_edge[q] * dx
-            near |= abs(side) <= tolerance
-            if 2 * q < n_sectors:
-                count += 1 if not upper else (1 if side >= 0.0 else 0)
-            else:
-                count += 1 if not upper and side >= 0.0 else 0
-        sector[e] = count
-        exact[k] = e
-        k += near
-    return k
+            close |= _near_a_side(side, tolerance)
+            upper += side >= 0.0
+        lower = upper_edges
+        for q in range(upper_edges + 1, n_sectors):
+            side = cos_edge[q] * dy - sin_edge[q] * dx
+            close |= _near_a_side(side, tolerance)
+            lower += side >= 0.0
+        near[e] = close
+        sector[e] = upper if dy > 0.0 else lower
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1085,27 +1109,27 @@ def edge_sectors_into(
 
     Where every heading is 0 (the env's drones), :func:`_unturned_sectors_into` tells the sectors from the sides of
     the sector edges. Otherwise a first loop, without branches on the data, sectors each edge from the
-    approximate bearing and lists the edges within :data:`SECTOR_MARGIN` of a sector edge (the bearing's error
+    approximate bearing and flags the edges within :data:`SECTOR_MARGIN` of a sector edge (the bearing's error
     is far smaller, so elsewhere both bearings fall in the same sector), on an axis, or of a coincident pair.
-    Either way a second loop gives the listed edges the exact ``atan2`` (of a settled swarm, up to 8 % of the
+    Either way a second loop gives the flagged edges the exact ``atan2`` (of a settled swarm, up to 8 % of the
     edges with the bearing, a handful with the sides).
 
     Args:
         i: ``(e,)`` receiving robot; offset: ``(e, ≥2)`` ``p_j − p_i``; heading: ``(n,)`` sector origins, rad.
         n_sectors: m; sector: ``(e,)`` int64 output.
     """
-    exact = np.empty(i.size, dtype=np.int64)  # exact[:k]: the edges that take atan2
+    near = np.empty(i.size, dtype=np.bool_)  # the edges that take atan2
     unturned = True
     for r in range(heading.size):
         unturned &= heading[r] == 0.0
     if unturned:
-        k = _unturned_sectors_into(offset, n_sectors, sector, exact)
+        _unturned_sectors_into(offset, n_sectors, sector, near)
     else:
         per_radian = n_sectors / TWO_PI
         margin = SECTOR_MARGIN * per_radian
-        k = 0
+        flat, stride = offset.reshape(-1), offset.shape[1]
         for e in range(i.size):
-            dx, dy, turn = offset[e, 0], offset[e, 1], heading[i[e]]
+            dx, dy, turn = flat[stride * e], flat[stride * e + 1], heading[i[e]]
             relative = _approximate_bearing(dx, dy) - turn
             if turn == 0.0:
                 relative += TWO_PI if relative < 0.0 else 0.0
@@ -1114,12 +1138,11 @@ def edge_sectors_into(
             scaled = relative * per_radian
             below = int(scaled)
             fraction = scaled - below
-            exact[k] = e  # kept (k advanced) where the approximation may be off; NaN: exact
-            k += not ((dx != 0.0) & (dy != 0.0) & (fraction > margin) & (fraction < 1.0 - margin))
+            near[e] = not ((dx != 0.0) & (dy != 0.0) & (fraction > margin) & (fraction < 1.0 - margin))  # NaN: near
             sector[e] = min(below, n_sectors - 1)
-    for q in range(k):
-        e = exact[q]
-        sector[e] = _sector(math.atan2(offset[e, 1], offset[e, 0]), heading[i[e]], n_sectors)
+    for e in range(i.size):
+        if near[e]:
+            sector[e] = _sector(math.atan2(offset[e, 1], offset[e, 0]), heading[i[e]], n_sectors)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1143,8 +1166,8 @@ def line_of_sight_edges(
     best = np.full(n * n_sectors, -1, dtype=np.int64)
     for e in range(i.size):
         k = i[e] * n_sectors + sector[e]
-        if best[k] < 0 or distance[e] < distance[best[k]]:
-            best[k] = e
+        held = best[k]
+        best[k] = e if held < 0 or distance[e] < distance[max(held, 0)] else held
         chosen[e] = False
     for r in range(n):
         occupied = 0
