@@ -113,22 +113,33 @@ def _mission_case(recorded: bool = False) -> Callable[[float], float]:
     from herdsim.envs.flight import FlightMission, MissionConfig
 
     mission = FlightMission(MissionConfig(n_drones=50, seconds=600.0))
-    mission.reset()
-    for _ in range(600):  # 12 s: airborne and aggregating
-        mission.step()
+
+    def take_off() -> None:
+        mission.reset()
+        for _ in range(600):  # 12 s: airborne and aggregating
+            mission.step()
+
+    take_off()
     dt = mission.core.dt
     stride = max(1, round(mission.config.record_every / dt))
 
     def run(seconds: float) -> float:
-        steps, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
-            mission.step()
-            steps += 1
-            if recorded:
-                mission.collisions()
-                if steps % stride == 0:
-                    mission.record()
-        return steps * dt / (time.perf_counter() - start)
+        steps, flying = 0, 0.0
+        while flying < seconds:
+            if mission.core.steps >= mission.core.max_steps:  # the 600 s are flown: again, off the clock
+                take_off()
+            start = time.perf_counter()
+            for _ in range(50):
+                mission.step()
+                if recorded:
+                    mission.collisions()
+                    if (steps + 1) % stride == 0:
+                        mission.record()
+                steps += 1
+                if mission.core.steps >= mission.core.max_steps:
+                    break
+            flying += time.perf_counter() - start
+        return steps * dt / flying
 
     return run
 
