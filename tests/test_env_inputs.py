@@ -441,10 +441,10 @@ def test_fuzz_every_config_runs_or_is_refused_naming_the_field(compiled, overrid
 
 # --- the bench checks every cell's config before running any ---------------------------------------------
 @pytest.mark.parametrize(("grid", "message"), [
-    ({"scenarios": ("case4",), "sizes": (10,)}, r"cells aggregate\|case4\|n=10\|pointmass cannot run: "
-                                                r"SwarmEnvConfig\.n_drones = 10"),
+    ({"scenarios": ("case4",), "sizes": (10,)}, r"cells aggregate\|case4\|n=10\|pointmass cannot run \(backends = "
+     r"'pointmass', tasks = 'aggregate', scenarios = 'case4', sizes = 10\): SwarmEnvConfig\.n_drones = 10"),
     ({"options": {"episode_seconds": 1e9}}, r"SwarmEnvConfig\.episode_seconds = 1000000000\.0"),
-    ({"delays": (1e6,)}, r"SwarmEnvConfig\.comms\.delay = 1000000\.0"),
+    ({"delays": (1e6,)}, r"sizes = 20, delays = 1e\+06\): SwarmEnvConfig\.comms\.delay = 1000000\.0"),
 ])
 def test_bench_grid_refuses_cells_the_env_config_refuses_before_running(grid, message, tmp_path):
     from herdsim.scripts.bench.execution import run_grid

@@ -312,7 +312,10 @@ class Grid:
                 cell.config(self.options)
             except ValueError as err:
                 where = "|".join(part for part in cell.key.split("|")[1:] if not part.startswith("seed="))
-                raise ValueError(f"{owner}: the cells {where} cannot run: {err}") from None
+                swept = "".join(f", {s.grid} = {v:g}" for s, v in zip(SWEEPS, values, strict=True) if v)
+                raise ValueError(f"{owner}: the cells {where} cannot run (backends = {backend!r}, tasks = {task!r}, "
+                                 f"scenarios = {scenario!r}, sizes = {n}{swept}): "
+                                 f"{err}") from None
 
     @property
     def n_cells(self) -> int:
