@@ -187,7 +187,7 @@ def _first_above(members: np.ndarray, lo: int, hi: int, a: int) -> int:
 def _higher_neighbours(positions: np.ndarray, cell: np.ndarray, start: np.ndarray, members: np.ndarray, gx: int,
                        gy: int, a: int, radius: float, threshold: float, found: np.ndarray) -> int:
     """Robot ``a``'s neighbours of higher index (in its cell of :func:`_grid` and the 8 around it) into
-    ``found[:k]``, ascending within each cell; returns k (0 for a robot outside the grid).
+    ``found[:k]``, ascending within each cell (not overall); returns k (0 for a robot outside the grid).
 
     Each cell's members are ascending, so its robots above ``a`` are a suffix, found by bisection. The inclusive
     candidate test is counted, not branched on (a neighbour is a coin flip the CPU cannot predict), and the strict
@@ -222,37 +222,23 @@ def _higher_neighbours(positions: np.ndarray, cell: np.ndarray, start: np.ndarra
 
 
 @numba.njit(cache=True, nogil=True)
-def _sort_prefix(values: np.ndarray, k: int) -> None:
-    """Sort ``values[:k]`` in place: by insertion for a robot's few tens of neighbours (faster there than a
-    general sort), else numpy's sort (a swarm packed within r_s gives a robot thousands)."""
-    if k > 64:
-        values[:k].sort()
-        return
-    for u in range(1, k):
-        v = values[u]
-        t = u - 1
-        while t >= 0 and values[t] > v:
-            values[t + 1] = values[t]
-            t -= 1
-        values[t + 1] = v
-
-
-@numba.njit(cache=True, nogil=True)
 def cell_world_edges(
     positions: np.ndarray, alive: np.ndarray, radius: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`dense_world_edges` (the same arguments, edges, offsets and order) from a grid of cells per world:
     O(n·k) for k neighbours instead of O(n²), for large worlds.
 
-    Three passes, each writing its arrays front to back except one:
+    No sort: each row of the edge list comes out ordered by two transpositions.
 
-    1. the robots in index order, each testing the robots of higher index in its cell and the 8 around it (so
-       each unordered pair once): its neighbours among them, sorted, are its row of a list of higher neighbours;
-       the edge count of every robot's row of the edge list follows.
-    2. ``j``: both directions of each pair, in (lower, higher) order, go to the next free slot of the two robots'
-       rows. Each row comes out sorted by neighbour without a sort of the edges: a robot's lower neighbours all
-       arrive, in order, before its higher ones. (The only scattered writes: one int64 array.)
-    3. ``i``, the offsets and the lengths, row by row from ``j``. The offset of each direction is taken as the
+    1. The robots in index order, each testing the robots of higher index in its cell and the 8 around it (so
+       each unordered pair once): its neighbours among them, in cell order, are its row of a list of higher
+       neighbours, and each of them counts one lower neighbour more.
+    2. ``j``, lower parts: every robot ``a``, in index order, is appended to the row of each of its higher
+       neighbours, so each row's lower neighbours arrive in ascending order.
+    3. ``j``, higher parts: every robot ``r``, in index order, is appended to the row of each of its lower
+       neighbours (read from step 2's sorted parts), so each row's higher neighbours arrive in ascending order
+       after its lower ones. (Steps 2 and 3 are the only scattered writes: one int64 array.)
+    4. ``i``, the offsets and the lengths, row by row from ``j``. The offset of each direction is taken as the
        dense kernel takes it, ``p_j − p_i``, and the length from its squares (the same for both directions).
     """
     worlds, n, d = positions.shape
@@ -260,7 +246,7 @@ def cell_world_edges(
     threshold = radius * radius * (1.0 + 1e-12)
     higher = np.empty(max(32 * nodes, n) + 16, dtype=np.int64)  # the rows of higher neighbours: grown if denser
     higher_start = np.zeros(nodes + 1, dtype=np.int64)
-    row = np.zeros(nodes + 1, dtype=np.int64)  # each robot's edge count, then its row's start
+    lower_count = np.zeros(nodes, dtype=np.int64)
     pairs = 0
     for w in range(worlds):
         world = positions[w]
@@ -270,26 +256,28 @@ def cell_world_edges(
                 higher = np.concatenate((higher, np.empty_like(higher)))
             found = higher[pairs:]
             k = _higher_neighbours(world, cell, start, members, gx, gy, a, radius, threshold, found)
-            _sort_prefix(found, k)
-            node = w * n + a
-            row[node + 1] += k
             for q in range(k):
                 found[q] += w * n
-                row[found[q] + 1] += 1
+                lower_count[found[q]] += 1
             pairs += k
-            higher_start[node + 1] = pairs
+            higher_start[w * n + a + 1] = pairs
+    row = np.empty(nodes + 1, dtype=np.int64)  # each robot's row start
+    row[0] = 0
     for r in range(nodes):
-        row[r + 1] += row[r]
+        row[r + 1] = row[r] + lower_count[r] + higher_start[r + 1] - higher_start[r]
     count = row[nodes]
     j = np.empty(count, dtype=np.int64)
     free = row[:-1].copy()
     for a in range(nodes):
         for e in range(higher_start[a], higher_start[a + 1]):
             b = higher[e]
-            j[free[a]] = b
-            free[a] += 1
             j[free[b]] = a
             free[b] += 1
+    for r in range(nodes):
+        for e in range(row[r], row[r] + lower_count[r]):
+            a = j[e]
+            j[free[a]] = r
+            free[a] += 1
     i = np.empty(count, dtype=np.int64)
     offset = np.empty((count, d))
     distance = np.empty(count)
