@@ -28,9 +28,7 @@ from herdsim.controllers.shepherding import (
     ALIGNMENT_CHOICES,
     REPULSION_CHOICES,
     ShepherdingParams,
-    alignment_force,
-    interaction_force,
-    saturate,
+    shepherding_acceleration,
 )
 
 NEIGHBOUR_CHOICES = ("line_of_sight", "metric")
@@ -91,8 +89,7 @@ def earlier_law_acceleration(
     neighbours: NeighbourGraph, velocities: np.ndarray, params: ShepherdingParams
 ) -> np.ndarray:
     """u_i = f_inter + f_align summed over ``neighbours`` (line-of-sight or metric graph), (n, d) m/s²."""
-    u = interaction_force(neighbours, params) + alignment_force(neighbours, velocities, params)
-    return saturate(u, params.max_acceleration)
+    return shepherding_acceleration(velocities, velocities, neighbours, None, None, params)  # no f_herd: no positions
 
 
 class EarlierLawController:

@@ -13,11 +13,12 @@ then the strict ``‖p_j − p_i‖ < r`` of eq. 2 on the square root.
 :func:`negotiation_substeps` runs every negotiation sub-step of a control step in one call, straight from
 the edge list (the numpy protocol matrix it replaced is the oracle in ``tests/oracles/negotiation_numpy.py``),
 :func:`line_of_sight_edges` and :func:`fill_observations` give the sectors, roles and observations,
-:func:`shepherding_on_observations` is the shepherding law read from the drones' observations and
-:func:`reward_terms_into` the reward terms, :func:`termination_flags` the terminations,
-:func:`live_centroids_into` the aggregation centre and :func:`sample_references_into` the built-in references
-(numpy versions: ``tests/oracles/policy_numpy.py``, ``graph_numpy.py``, ``reward_numpy.py``,
-``termination_numpy.py``, ``reference_numpy.py``).
+:func:`shepherding_on_observations` is the shepherding law read from the drones' observations,
+:func:`shepherding_on_edges` the same law (and that of [11]) over an edge list for the state-based controllers,
+:func:`olfati_on_edges` Olfati-Saber's Algorithm 1, :func:`reward_terms_into` the reward terms,
+:func:`termination_flags` the terminations, :func:`live_centroids_into` the aggregation centre and
+:func:`sample_references_into` the built-in references (numpy versions: ``tests/oracles/policy_numpy.py``,
+``law_numpy.py``, ``graph_numpy.py``, ``reward_numpy.py``, ``termination_numpy.py``, ``reference_numpy.py``).
 
 :func:`swarm_control_step` is a whole control step of the batched core after the physics (metric graph,
 terminations, the survivors' graph, negotiation, line of sight, observations) in one call. Composed one
@@ -440,6 +441,50 @@ def reference_forcing_into(
                 out[k, r, c] = mask * (c1 * p_t[k, qp, c] + a_t[k, qa, c]) + (mask * c2[r]) * v_t[k, qv, c]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pair_terms(r: float, k1: float, k2: float, eps: float, r_b: float, r_s: float, repulsion_squared: bool,
+                alignment_as_printed: bool) -> tuple[float, float]:
+    """``(F(r), ã(r))`` of one neighbour at distance ``r`` (m): the pair force of eq. 13 (F > 0 attracts; with
+    ρ(r) the normal pdf of mean r_b and σ = (r_s − r_b)/3, ‖r‖²_ε = r² + ε) and the alignment weight of eq. 16
+    (1 up to 2 r_b, a raised cosine to 0 at r_s)."""
+    width = r_s - r_b
+    z = (r - r_b) / width
+    rho = 3.0 / (math.sqrt(2.0 * math.pi) * width) * math.exp(-4.5 * z * z)
+    norm_sq = r * r + eps
+    repulsion = rho * rho if repulsion_squared else rho
+    force = k1 * rho / math.sqrt(norm_sq) - k2 * repulsion / norm_sq
+    touch = 2.0 * r_b
+    phase = math.pi * min(max((r - touch) / (r_s - touch), 0.0), 1.0)
+    if not alignment_as_printed:
+        align = 0.5 * (1.0 + math.cos(phase))
+    elif r <= touch:
+        align = 1.0
+    elif r >= r_s:
+        align = 0.0
+    else:
+        align = 0.5 * (1.0 - math.cos(phase))
+    return force, align
+
+
+@numba.njit(cache=True, nogil=True)
+def pair_terms_into(r: np.ndarray, gains: np.ndarray, repulsion_squared: bool, alignment_as_printed: bool,
+                    force: np.ndarray, align: np.ndarray) -> None:
+    """:func:`_pair_terms` of every distance of ``r`` (``(k,)`` m) into ``force`` and ``align`` (``(k,)``);
+    ``gains`` as :func:`shepherding_on_observations` takes them."""
+    for q in range(r.size):
+        force[q], align[q] = _pair_terms(r[q], gains[0], gains[1], gains[4], gains[5], gains[6], repulsion_squared,
+                                         alignment_as_printed)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _saturated(ux: float, uy: float, limit: float) -> tuple[float, float]:
+    """``(ux, uy)`` scaled to ``‖u‖ ≤ limit`` when ``limit > 0``."""
+    if limit > 0.0:
+        scale = min(1.0, limit / max(math.sqrt(ux * ux + uy * uy), 1e-12))
+        return ux * scale, uy * scale
+    return ux, uy
+
+
 @numba.njit(cache=True, nogil=True)
 def shepherding_on_observations(
     obs: np.ndarray, sector_columns: np.ndarray, centre_column: int, herding: np.ndarray, gains: np.ndarray,
@@ -456,16 +501,13 @@ def shepherding_on_observations(
         sector_columns: ``(m, 5)`` int64 columns of each sector's rel_pos x, y, rel_vel x, y and presence.
         centre_column: first column of ``centre_offset`` (then ``centre_velocity``, ``centre_acceleration``).
         herding: ``(n,)`` float64 role flags ς (0/1).
-        gains: ``(8,)`` float64 κ1, κ2, κ3, κ4, ε, r_b, r_s, unused.
+        gains: ``(8,)`` float64 κ1, κ2, κ3, κ4, ε, r_b, r_s, unused (``ShepherdingParams.kernel_arguments``).
         repulsion_squared: eq. 13 as printed (κ2 ρ²) instead of κ2 ρ.
         alignment_as_printed: eq. 16 as printed (1 − cos) instead of 1 + cos.
         limit: saturation ‖u‖ ≤ limit, m/s² (≤ 0: none).
         out: ``(n, 2)`` accelerations, m/s², written.
     """
     k1, k2, k3, k4, eps, r_b, r_s = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6]
-    width = r_s - r_b
-    rho_scale = 3.0 / (math.sqrt(2.0 * math.pi) * width)
-    touch = 2.0 * r_b
     for i in range(obs.shape[0]):
         ux = k3 * herding[i] * obs[i, centre_column] + k4 * obs[i, centre_column + 2] + obs[i, centre_column + 4]
         uy = k3 * herding[i] * obs[i, centre_column + 1] + k4 * obs[i, centre_column + 3] + obs[i, centre_column + 5]
@@ -479,32 +521,102 @@ def shepherding_on_observations(
             px = obs[i, sector_columns[k, 0]]
             py = obs[i, sector_columns[k, 1]]
             r = max(math.sqrt(px * px + py * py), 1e-9)
-            z = (r - r_b) / width
-            rho = rho_scale * math.exp(-4.5 * z * z)
-            norm_sq = r * r + eps
-            repulsion = rho * rho if repulsion_squared else rho
-            attract = (k1 * rho / math.sqrt(norm_sq) - k2 * repulsion / norm_sq) / r
-            phase = math.pi * min(max((r - touch) / (r_s - touch), 0.0), 1.0)
-            if not alignment_as_printed:
-                align = 0.5 * (1.0 + math.cos(phase))
-            elif r <= touch:
-                align = 1.0
-            elif r >= r_s:
-                align = 0.0
-            else:
-                align = 0.5 * (1.0 - math.cos(phase))
+            force, align = _pair_terms(r, k1, k2, eps, r_b, r_s, repulsion_squared, alignment_as_printed)
+            attract = force / r
             fx += attract * px
             fy += attract * py
             ax += align * obs[i, sector_columns[k, 2]]
             ay += align * obs[i, sector_columns[k, 3]]
-        ux = fx + ux + ax  # f_inter + f_herd + f_align
-        uy = fy + uy + ay
-        if limit > 0.0:
-            scale = min(1.0, limit / max(math.sqrt(ux * ux + uy * uy), 1e-12))
-            ux *= scale
-            uy *= scale
-        out[i, 0] = ux
-        out[i, 1] = uy
+        out[i, 0], out[i, 1] = _saturated(fx + ux + ax, fy + uy + ay, limit)  # f_inter + f_herd + f_align
+
+
+@numba.njit(cache=True, nogil=True)
+def shepherding_on_edges(
+    i: np.ndarray, j: np.ndarray, offset: np.ndarray, distance: np.ndarray, relative: np.ndarray,
+    positions: np.ndarray, velocities: np.ndarray, herding: np.ndarray, p_hat: np.ndarray, v_hat: np.ndarray,
+    a_hat: np.ndarray, gains: np.ndarray, repulsion_squared: bool, alignment_as_printed: bool, limit: float,
+    herd: bool, out: np.ndarray,
+) -> None:
+    """The shepherding law (eqs. 12–16) of every robot over an edge list (the state-based controllers), into ``out``.
+
+    ``u_i = Σ_e [F(r_e)/r_e offset_e + ã(r_e) dv_e] + κ3 ς_i (p̂_i − p_i) + κ4 (v̂_i − v_i) + â_i`` over the edges
+    ``e`` of robot i (r_e = max(distance_e, 1e-9), dv_e = v_j − v_i or the measured ``relative``), the edge sum
+    taken first, in edge order; without ``herd`` the centre terms are left out (the law of [11]); then scaled to
+    ``‖u‖ ≤ limit`` when ``limit > 0``.
+
+    Args:
+        i, j, offset, distance: the neighbour edges (``(e,)`` receiving and neighbour robot, ``(e, 2)``
+            p_j − p_i, ``(e,)`` length, m).
+        relative: ``(e, 2)`` measured v_j − v_i, or ``(0, 2)``: from ``velocities``.
+        positions, velocities, p_hat, v_hat, a_hat: ``(n, 2)``; herding: ``(n,)`` float64 ς (0/1).
+        gains, repulsion_squared, alignment_as_printed, limit: as :func:`shepherding_on_observations`.
+        herd: add f_herd (eq. 14).
+        out: ``(n, 2)`` accelerations, m/s², written.
+    """
+    k1, k2, k3, k4, eps, r_b, r_s = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6]
+    n = out.shape[0]
+    for r in range(n):
+        out[r, 0] = 0.0
+        out[r, 1] = 0.0
+    measured = relative.shape[0] > 0
+    for e in range(i.size):
+        a, b = i[e], j[e]
+        r = max(distance[e], 1e-9)
+        force, align = _pair_terms(r, k1, k2, eps, r_b, r_s, repulsion_squared, alignment_as_printed)
+        attract = force / r
+        dvx = relative[e, 0] if measured else velocities[b, 0] - velocities[a, 0]
+        dvy = relative[e, 1] if measured else velocities[b, 1] - velocities[a, 1]
+        out[a, 0] += attract * offset[e, 0] + align * dvx
+        out[a, 1] += attract * offset[e, 1] + align * dvy
+    for r in range(n):
+        ux, uy = out[r, 0], out[r, 1]
+        if herd:  # f_herd = (κ3 ς (p̂ − p) + κ4 (v̂ − v)) + â, added to the edge sums
+            pull = k3 * herding[r]
+            ux += pull * (p_hat[r, 0] - positions[r, 0]) + k4 * (v_hat[r, 0] - velocities[r, 0]) + a_hat[r, 0]
+            uy += pull * (p_hat[r, 1] - positions[r, 1]) + k4 * (v_hat[r, 1] - velocities[r, 1]) + a_hat[r, 1]
+        out[r, 0], out[r, 1] = _saturated(ux, uy, limit)
+
+
+@numba.njit(cache=True, nogil=True)
+def olfati_on_edges(
+    i: np.ndarray, j: np.ndarray, offset: np.ndarray, velocities: np.ndarray, epsilon: float, r_alpha: float,
+    d_alpha: float, h: float, a: float, b: float, out: np.ndarray,
+) -> None:
+    """Olfati-Saber's Algorithm 1, u^α_i = Σ_e φ_α(s_e) σ_ε(offset_e) + a_e (v_j − v_i), over the edges ``e`` of each
+    robot i, into ``out`` (summed in edge order).
+
+    Per edge, with z = offset_e and w = sqrt(1 + ε‖z‖²): the σ-distance s = (w − 1)/ε, σ_ε(z) = z / w, the bump
+    a_e = ρ_h(s / r_α) (1 on [0, h), ½[1 + cos(π (x − h)/(1 − h))] on [h, 1], 0 elsewhere) and
+    φ_α(s) = a_e φ(s − d_α), φ(y) = ½[(a + b) σ1(y + c) + (a − b)], σ1(y) = y / sqrt(1 + y²), c = |a − b|/sqrt(4ab).
+
+    Args:
+        i, j, offset: the metric edges (``(e,)`` receiving and neighbour robot, ``(e, d)`` p_j − p_i, m).
+        velocities: ``(n, d)``; out: ``(n, d)`` accelerations, m/s², written.
+        epsilon, r_alpha, d_alpha, h, a, b: ``OlfatiParams`` (r_α, d_α in σ-units).
+    """
+    n, d = out.shape
+    for r in range(n):
+        for c in range(d):
+            out[r, c] = 0.0
+    shift = abs(a - b) / math.sqrt(4.0 * a * b)
+    for e in range(i.size):
+        p, q = i[e], j[e]
+        squared = 0.0
+        for c in range(d):
+            squared += offset[e, c] * offset[e, c]
+        root = math.sqrt(1.0 + epsilon * squared)
+        s = (root - 1.0) / epsilon
+        x = s / r_alpha
+        if 0.0 <= x < h:
+            bump = 1.0
+        elif h <= x <= 1.0:
+            bump = 0.5 * (1.0 + math.cos(math.pi * (x - h) / (1.0 - h)))
+        else:
+            bump = 0.0
+        y = s - d_alpha + shift
+        action = bump * (0.5 * ((a + b) * (y / math.sqrt(1.0 + y * y)) + (a - b)))
+        for c in range(d):
+            out[p, c] += action * (offset[e, c] / root) + bump * (velocities[q, c] - velocities[p, c])
 
 
 REFERENCE_ROW = 13
@@ -1325,10 +1437,11 @@ def swarm_control_step(
 
 
 GRAPH_KERNELS = (dense_world_edges, cell_world_edges, world_edges, negotiation_substeps, negotiation_coefficients,
-                 reference_forcing_into, termination_flags, shepherding_on_observations, line_of_sight_edges,
-                 fill_observations, reward_terms_into, sample_references_into, live_centroids_into, swarm_control_step,
-                 nearest_distances_into, metric_components, largest_void_ratio, spread_of, radius_about_centroid,
-                 polarisation, max_deviation, climb_references_into, close_pairs)
+                 reference_forcing_into, termination_flags, shepherding_on_observations, shepherding_on_edges,
+                 pair_terms_into, olfati_on_edges, line_of_sight_edges, fill_observations, reward_terms_into,
+                 sample_references_into, live_centroids_into, swarm_control_step, nearest_distances_into,
+                 metric_components, largest_void_ratio, spread_of, radius_about_centroid, polarisation, max_deviation,
+                 climb_references_into, close_pairs)
 """The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
 
 
@@ -1351,6 +1464,11 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     shepherding_on_observations(np.zeros((1, 11)), np.zeros((1, 5), dtype=np.int64), 0, rows,
                                 np.array([1.0, 1.0, 1.0, 1.0, 0.1, 0.5, 2.0, 0.0]), False, False, 0.0,
                                 np.zeros((1, 2), dtype=np.float32))
+    law = np.array([1.0, 1.0, 1.0, 1.0, 0.1, 0.5, 2.0, 0.0])
+    shepherding_on_edges(one, one, x, rows, np.zeros((0, 2)), x, x, rows, x, x, x, law, False, False, 0.0, True,
+                         x.copy())
+    pair_terms_into(rows, law, False, False, rows.copy(), rows.copy())
+    olfati_on_edges(one, one, x, x, 0.1, 18.0, 14.0, 0.2, 5.0, 5.0, x.copy())
     line_of_sight_edges(one, x, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_), one.copy())
     flags = np.ones(1, dtype=np.bool_)
     # the core's positions and velocities: strided views (two drones: numpy calls a view of one drone contiguous,

@@ -19,6 +19,9 @@ static point at the initial centroid.
 Note on the paper's Table 1 (SPEC A6): it lists "c = 4.5" for [22]. With a = b = 5 the offset
 c = |a − b| / sqrt(4ab) of φ is 0, so 4.5 cannot be that c; it matches the obstacle gain c1^β = 4.5 of
 public implementations, irrelevant without obstacles. It is recorded here and deliberately not used.
+
+Algorithm 1's sum over the edges is one compiled call (``graph_kernels.olfati_on_edges``; the numpy functions
+σ-norm, ρ_h, φ, φ_α it replaced are the oracle in ``tests/oracles/law_numpy.py``).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import numpy as np
 
 from herdsim.controllers.base import PAPER, Reference, SwarmState, check_choice, check_range
 from herdsim.controllers.graph import NeighbourGraph, metric_graph
+from herdsim.controllers.graph_kernels import olfati_on_edges
 from herdsim.controllers.shepherding import saturate
 
 ALGORITHM_CHOICES = (1, 2)
@@ -77,67 +81,31 @@ class OlfatiParams:
     @property
     def d_alpha(self) -> float:
         """d_α = ‖d‖_σ, the desired distance in σ-units (14.29 for the defaults)."""
-        return float(sigma_norm(np.array([self.d]), self.epsilon))
+        return sigma_distance(self.d, self.epsilon)
 
     @property
     def r_alpha(self) -> float:
         """r_α = ‖r‖_σ, the range in σ-units (18.38 for the defaults)."""
-        return float(sigma_norm(np.array([self.r]), self.epsilon))
+        return sigma_distance(self.r, self.epsilon)
 
 
-def sigma_norm(z: np.ndarray, epsilon: float) -> np.ndarray:
-    """σ-norm ‖z‖_σ = (sqrt(1 + ε‖z‖²) − 1)/ε of vectors ``z`` (..., d) → (...), differentiable at 0."""
-    z = np.asarray(z, dtype=float)
-    return (np.sqrt(1.0 + epsilon * np.einsum("...d,...d->...", z, z)) - 1.0) / epsilon
-
-
-def sigma_grad(z: np.ndarray, epsilon: float) -> np.ndarray:
-    """σ_ε(z) = ∇‖z‖_σ = z / sqrt(1 + ε‖z‖²) for ``z`` (..., d) → (..., d)."""
-    z = np.asarray(z, dtype=float)
-    return z / np.sqrt(1.0 + epsilon * np.einsum("...d,...d->...", z, z))[..., None]
-
-
-def rho_h(s: np.ndarray, h: float) -> np.ndarray:
-    """Bump function ρ_h(s): 1 on [0, h), ½[1 + cos(π (s − h)/(1 − h))] on [h, 1], 0 elsewhere."""
-    s = np.asarray(s, dtype=float)
-    bump = 0.5 * (1.0 + np.cos(np.pi * (s - h) / (1.0 - h)))
-    return np.where((s >= 0.0) & (s < h), 1.0, np.where((s >= h) & (s <= 1.0), bump, 0.0))
-
-
-def sigma1(z: np.ndarray) -> np.ndarray:
-    """Scalar σ1(z) = z / sqrt(1 + z²), elementwise."""
-    z = np.asarray(z, dtype=float)
-    return z / np.sqrt(1.0 + z * z)
-
-
-def phi(z: np.ndarray, a: float, b: float) -> np.ndarray:
-    """Uneven sigmoid φ(z) = ½[(a + b) σ1(z + c) + (a − b)], c = |a − b|/sqrt(4ab); φ(0) = 0."""
-    c = abs(a - b) / math.sqrt(4.0 * a * b)
-    return 0.5 * ((a + b) * sigma1(np.asarray(z, dtype=float) + c) + (a - b))
-
-
-def phi_alpha(s: np.ndarray, r_alpha: float, d_alpha: float, h: float, a: float, b: float) -> np.ndarray:
-    """Pair action φ_α(s) = ρ_h(s/r_α) φ(s − d_α) of σ-distances ``s``: < 0 repels, > 0 attracts."""
-    return rho_h(np.asarray(s, dtype=float) / r_alpha, h) * phi(np.asarray(s, dtype=float) - d_alpha, a, b)
-
-
-def adjacency(s: np.ndarray, r_alpha: float, h: float) -> np.ndarray:
-    """Spatial adjacency a_ij = ρ_h(s/r_α) ∈ [0, 1] of σ-distances ``s``."""
-    return rho_h(np.asarray(s, dtype=float) / r_alpha, h)
+def sigma_distance(length: float, epsilon: float) -> float:
+    """‖z‖_σ = (sqrt(1 + ε‖z‖²) − 1)/ε of a vector of length ``length`` (m)."""
+    return (math.sqrt(1.0 + epsilon * (length * length)) - 1.0) / epsilon
 
 
 def alpha_acceleration(graph: NeighbourGraph, velocities: np.ndarray, params: OlfatiParams) -> np.ndarray:
     """Algorithm 1's u^α: gradient term plus velocity consensus over ``graph`` (metric within r), (n, d).
 
-    Per edge, φ_α(s) = a_ij φ(s − d_α) shares the bump a_ij = ρ_h(s/r_α) with the consensus term.
+    Per edge, φ_α(s) = a_ij φ(s − d_α) shares the bump a_ij = ρ_h(s/r_α) with the consensus term (one compiled
+    call, :func:`~herdsim.controllers.graph_kernels.olfati_on_edges`).
     """
-    s = sigma_norm(graph.offset, params.epsilon)
-    a_ij = adjacency(s, params.r_alpha, params.h)[:, None]
-    gradient = (a_ij * phi(s - params.d_alpha, params.a, params.b)[:, None]) * sigma_grad(
-        graph.offset, params.epsilon
-    )
-    consensus = a_ij * (velocities[graph.j] - velocities[graph.i])
-    return graph.sum_over_edges(gradient + consensus)
+    velocities = np.ascontiguousarray(velocities, dtype=float)
+    out = np.empty((graph.n, velocities.shape[1]))
+    olfati_on_edges(graph.i, graph.j, np.ascontiguousarray(graph.offset, dtype=float), velocities,
+                    float(params.epsilon), params.r_alpha, params.d_alpha, float(params.h), float(params.a),
+                    float(params.b), out)
+    return out
 
 
 def gamma_acceleration(

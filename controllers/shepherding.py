@@ -1,8 +1,10 @@
 """The shepherding-inspired swarm law u = f_inter + f_herd + f_align (SPEC §4; paper eqs. 12–16).
 
-Pure functions of the line-of-sight graph and the negotiated centre, plus :class:`ShepherdingController`
-which strings together metric graph → negotiation sub-steps → line-of-sight roles → law, behind the
-shared controller call shape of :mod:`herdsim.controllers.base`.
+The law over an edge list (:func:`shepherding_acceleration`) and its pair terms (:func:`pair_force`,
+:func:`alignment_weight`) are compiled kernels (``graph_kernels.shepherding_on_edges``, ``pair_terms_into``; the
+numpy formulation they replaced is the oracle in ``tests/oracles/law_numpy.py``), plus
+:class:`ShepherdingController`, which strings together metric graph → negotiation sub-steps → line-of-sight
+roles → law, behind the shared controller call shape of :mod:`herdsim.controllers.base`.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from herdsim.controllers.base import PAPER, Reference, SwarmState, check_choice, check_range
-from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph, relative_velocities
+from herdsim.controllers.graph import NeighbourGraph, line_of_sight, metric_graph
+from herdsim.controllers.graph_kernels import pair_terms_into, shepherding_on_edges
 from herdsim.controllers.negotiation import NegotiationParams, Negotiator, VirtualCentre
 
 if TYPE_CHECKING:
@@ -70,6 +73,14 @@ class ShepherdingParams:
             check_range(owner, "max_acceleration", self.max_acceleration, 0.0, low_open=True)
         check_range(owner, "role_hold", self.role_hold, 0.0)
 
+    def kernel_arguments(self) -> tuple[np.ndarray, bool, bool, float]:
+        """``(gains, repulsion_squared, alignment_as_printed, limit)`` as the law's kernels take them
+        (:func:`~herdsim.controllers.graph_kernels.shepherding_on_edges`, ``shepherding_on_observations``):
+        ``(8,)`` κ1, κ2, κ3, κ4, ε, r_b, r_s, 0; the two readings of SPEC A1/A3; the saturation (0: none)."""
+        gains = np.array([self.kappa1, self.kappa2, self.kappa3, self.kappa4, self.epsilon, self.r_b, self.r_s, 0.0])
+        limit = 0.0 if self.max_acceleration is None else float(self.max_acceleration)
+        return gains, self.repulsion == "as_printed", self.alignment == "as_printed", limit
+
 
 def hold_roles(
     roles: np.ndarray, pending: np.ndarray, tested: np.ndarray, dt: float, hold: float
@@ -92,30 +103,29 @@ def hold_roles(
     return np.where(switch, tested, roles), np.where(switch, 0.0, pending)
 
 
-def gaussian_rho(z: np.ndarray, r_b: float, r_s: float) -> np.ndarray:
-    """ρ(z) of eq. 13: a normal pdf with mean r_b and σ = (r_s − r_b)/3, for distances ``z`` (m)."""
-    width = r_s - r_b
-    return 3.0 / (np.sqrt(2.0 * np.pi) * width) * np.exp(-4.5 * ((z - r_b) / width) ** 2)
+def _pair_terms(r: np.ndarray | float, params: ShepherdingParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(F(r), ã(r))`` of distances ``r`` (m, any shape) from the law's kernel (``graph_kernels.pair_terms_into``)."""
+    distance = np.ascontiguousarray(np.asarray(r, dtype=float).reshape(-1))
+    force, align = np.empty_like(distance), np.empty_like(distance)
+    gains, squared, printed, _ = params.kernel_arguments()
+    pair_terms_into(distance, gains, squared, printed, force, align)
+    shape = np.shape(r)
+    return force.reshape(shape), align.reshape(shape)
 
 
-def pair_force(r: np.ndarray, params: ShepherdingParams) -> np.ndarray:
-    """Signed magnitude F(r) of the attraction–repulsion pair force of eq. 13 (m/s²).
+def pair_force(r: np.ndarray | float, params: ShepherdingParams) -> np.ndarray:
+    """Signed magnitude F(r) of the attraction–repulsion pair force of eq. 13 (m/s²), for distances ``r`` (m).
 
-    F > 0 pulls robot i towards j, F < 0 pushes it away. With the defaults F = 0 at r ≈ κ2/κ1 = 2.96 m.
+    F(r) = κ1 ρ(r)/‖r‖_ε − κ2 ρ(r)/‖r‖²_ε with ρ the normal pdf of mean r_b and σ = (r_s − r_b)/3 and
+    ‖r‖²_ε = r² + ε (ρ² in the repulsion with ``repulsion='as_printed'``). F > 0 pulls robot i towards j, F < 0
+    pushes it away; with the defaults F = 0 at r ≈ κ2/κ1 = 2.96 m.
     """
-    rho = gaussian_rho(r, params.r_b, params.r_s)
-    norm_sq = r * r + params.epsilon
-    repulsion = rho * rho if params.repulsion == "as_printed" else rho
-    return params.kappa1 * rho / np.sqrt(norm_sq) - params.kappa2 * repulsion / norm_sq
+    return _pair_terms(r, params)[0]
 
 
-def alignment_weight(r: np.ndarray, params: ShepherdingParams) -> np.ndarray:
+def alignment_weight(r: np.ndarray | float, params: ShepherdingParams) -> np.ndarray:
     """ã(r) of eq. 16: 1 up to 2 r_b, a raised-cosine fall-off to 0 at r_s, 0 beyond."""
-    touch = 2.0 * params.r_b
-    phase = np.pi * np.clip((r - touch) / (params.r_s - touch), 0.0, 1.0)
-    if params.alignment != "as_printed":  # the clip already gives 1 up to 2 r_b and 0 from r_s, exactly
-        return 0.5 * (1.0 + np.cos(phase))
-    return np.where(r <= touch, 1.0, np.where(r >= params.r_s, 0.0, 0.5 * (1.0 - np.cos(phase))))
+    return _pair_terms(r, params)[1]
 
 
 def saturate(u: np.ndarray, limit: float | None) -> np.ndarray:
@@ -126,54 +136,33 @@ def saturate(u: np.ndarray, limit: float | None) -> np.ndarray:
     return u * np.minimum(1.0, limit / np.maximum(norm, 1e-12))[:, None]
 
 
-def interaction_terms(los: NeighbourGraph, params: ShepherdingParams) -> np.ndarray:
-    """``(e, d)`` each line-of-sight neighbour's pair force of eq. 13, F(r_ij) (p_j − p_i) / r_ij."""
-    r = np.maximum(los.distance, 1e-9)
-    return (pair_force(r, params) / r)[:, None] * los.offset
-
-
-def alignment_terms(los: NeighbourGraph, relative: np.ndarray, params: ShepherdingParams) -> np.ndarray:
-    """``(e, d)`` each line-of-sight neighbour's alignment term of eq. 15, ã(r_ij)(v_j − v_i), for the
-    ``(e, d)`` relative velocities ``relative`` = v_j − v_i."""
-    return alignment_weight(los.distance, params)[:, None] * relative
-
-
-def interaction_force(los: NeighbourGraph, params: ShepherdingParams) -> np.ndarray:
-    """f_inter of eq. 13 summed over line-of-sight neighbours: ``(n, d)``."""
-    return los.sum_over_edges(interaction_terms(los, params))
-
-
-def alignment_force(los: NeighbourGraph, velocities: np.ndarray, params: ShepherdingParams) -> np.ndarray:
-    """f_align of eq. 15: −Σ_{j ∈ Ñ_i} ã(r_ij)(v_i − v_j), ``(n, d)``."""
-    return los.sum_over_edges(alignment_terms(los, relative_velocities(los, velocities), params))
-
-
-def herding_force(
-    positions: np.ndarray, velocities: np.ndarray, herding: np.ndarray, centre: VirtualCentre,
-    params: ShepherdingParams,
-) -> np.ndarray:
-    """f_herd of eq. 14: κ3 ς_i (p̂_i − p_i) + κ4 (v̂_i − v_i) + â_i, ``(n, d)``."""
-    pull = params.kappa3 * herding[:, None] * (centre.p_hat - positions)
-    return pull + params.kappa4 * (centre.v_hat - velocities) + centre.a_hat
-
-
 def shepherding_acceleration(
-    positions: np.ndarray, velocities: np.ndarray, los: NeighbourGraph, herding: np.ndarray,
-    centre: VirtualCentre, params: ShepherdingParams,
+    positions: np.ndarray, velocities: np.ndarray, graph: NeighbourGraph, herding: np.ndarray | None,
+    centre: VirtualCentre | None, params: ShepherdingParams, relative: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The full law u_i = f_inter + f_herd + f_align (eq. 12), saturated if configured: ``(n, d)`` m/s²."""
-    return combine(los, positions, velocities, herding, centre, relative_velocities(los, velocities), params)
+    """The full law u_i = f_inter + f_herd + f_align (eq. 12) over ``graph``'s edges, saturated if configured:
+    ``(n, 2)`` m/s² (one compiled call, ``graph_kernels.shepherding_on_edges``).
 
-
-def combine(
-    los: NeighbourGraph, positions: np.ndarray, velocities: np.ndarray, herding: np.ndarray, centre: VirtualCentre,
-    relative: np.ndarray, params: ShepherdingParams,
-) -> np.ndarray:
-    """eq. 12 from its parts, with one sum over the line-of-sight edges for f_inter and f_align:
-    ``(n, d)`` m/s², saturated if configured. ``relative``: ``(e, d)`` v_j − v_i of the edges."""
-    edges = interaction_terms(los, params) + alignment_terms(los, relative, params)
-    u = los.sum_over_edges(edges) + herding_force(positions, velocities, herding, centre, params)
-    return saturate(u, params.max_acceleration)
+    Args:
+        positions, velocities: ``(n, 2)``.
+        graph: the neighbours each robot sums over (line-of-sight for the scheme; [11] may use the metric graph).
+        herding, centre: the roles ς ``(n,)`` and the negotiated estimates, for f_herd (eq. 14); both None: no
+            f_herd (the law of [11]).
+        relative: ``(e, 2)`` measured v_j − v_i of the edges (sensing), or None: from ``velocities``.
+    """
+    n = graph.n
+    positions = np.ascontiguousarray(positions, dtype=float)
+    velocities = np.ascontiguousarray(velocities, dtype=float)
+    herd = centre is not None
+    flags = np.ascontiguousarray(herding, dtype=float) if herd else np.zeros(n)
+    p_hat, v_hat, a_hat = ((np.ascontiguousarray(x, dtype=float) for x in (centre.p_hat, centre.v_hat, centre.a_hat))
+                           if herd else (positions,) * 3)
+    measured = np.zeros((0, 2)) if relative is None else np.ascontiguousarray(relative, dtype=float)
+    out = np.empty((n, 2))
+    shepherding_on_edges(graph.i, graph.j, np.ascontiguousarray(graph.offset, dtype=float),
+                         np.ascontiguousarray(graph.distance, dtype=float), measured, positions, velocities, flags,
+                         p_hat, v_hat, a_hat, *params.kernel_arguments(), herd, out)
+    return out
 
 
 class ShepherdingController:
@@ -249,4 +238,4 @@ class ShepherdingController:
         los, tested = line_of_sight(seen.graph, params.n_sectors, params.heading)
         self._update_roles(tested, dt)
         relative = self.sensing.relative_velocities(los, state.velocities)  # v_j − v_i per edge
-        return combine(los, seen.positions, seen.velocities, self.herding, centre, relative, params)
+        return shepherding_acceleration(seen.positions, seen.velocities, los, self.herding, centre, params, relative)

@@ -6,23 +6,14 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles.law_numpy import adjacency, phi, phi_alpha, rho_h, sigma1, sigma_grad, sigma_norm
 from scipy.optimize import brentq
 
 from herdsim.controllers.base import ReferenceSample, SwarmState
 from herdsim.controllers.earlier_law import EarlierLawController, EarlierLawParams
 from herdsim.controllers.graph import connected_components, line_of_sight, metric_graph
 from herdsim.controllers.negotiation import VirtualCentre
-from herdsim.controllers.olfati import (
-    OlfatiController,
-    OlfatiParams,
-    adjacency,
-    phi,
-    phi_alpha,
-    rho_h,
-    sigma1,
-    sigma_grad,
-    sigma_norm,
-)
+from herdsim.controllers.olfati import OlfatiController, OlfatiParams
 from herdsim.controllers.shepherding import ShepherdingParams, pair_force, shepherding_acceleration
 
 DT = 0.01
@@ -59,7 +50,8 @@ def simulate(controller, positions: np.ndarray, duration: float, reference=None)
     return p, v
 
 
-# ---------------------------------------------------------------- Olfati-Saber: the pure functions
+# ---------------------------------------------------------------- Olfati-Saber: the pure functions (the numpy
+# oracle the kernel is checked against, tests/test_law_kernels.py)
 
 
 def test_rho_h_values():

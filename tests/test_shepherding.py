@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from oracles.law_numpy import gaussian_rho
 from scipy.optimize import brentq
 
 from herdsim.controllers.base import SwarmState
@@ -13,7 +14,6 @@ from herdsim.controllers.shepherding import (
     ShepherdingController,
     ShepherdingParams,
     alignment_weight,
-    gaussian_rho,
     pair_force,
     shepherding_acceleration,
 )

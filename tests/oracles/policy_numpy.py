@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from oracles.law_numpy import alignment_weight, pair_force
 
 from herdsim.controllers.observation_layout import ObservationLayout
-from herdsim.controllers.shepherding import ShepherdingParams, alignment_weight, pair_force, saturate
+from herdsim.controllers.shepherding import ShepherdingParams, saturate
 
 
 def shepherding_on_observations(obs: np.ndarray, layout: ObservationLayout, p: ShepherdingParams,
