@@ -158,6 +158,26 @@ def test_reset_of_some_worlds_leaves_the_others_untouched():
             np.testing.assert_array_equal(a.reward[w], b.reward[w])
 
 
+@pytest.mark.parametrize("task", ["track", "mission"])
+def test_reward_terms_read_late_equal_those_read_at_once(task):
+    """A step's reward terms (scored on first read, from the step's context) do not depend on when they are read:
+    after later steps and a reset of one world (which rewinds its clock), the moving target is still the one at
+    the step's own end time."""
+    def run(read_at_once: bool) -> list[np.ndarray]:
+        core = SwarmCore(SwarmEnvConfig(n_drones=10, task=task), n_worlds=2)
+        core.reset([np.random.default_rng(s) for s in (1, 2)])
+        actions, results = random_actions(np.random.default_rng(3), (2, 10, 2)), []
+        for k in range(30):
+            result = core.step(actions)
+            results.append(result.terms.copy() if read_at_once else result)
+            if k == 20:
+                core.reset_worlds(np.array([0]), [np.random.default_rng(7)])
+        return [r if read_at_once else r.terms for r in results]
+
+    for early, late in zip(run(True), run(False), strict=True):
+        np.testing.assert_array_equal(early, late)
+
+
 def test_single_world_core_is_the_batched_core_with_one_world():
     config = SwarmEnvConfig(n_drones=10, task="track")
     single, batch = SingleWorldCore(config), SwarmCore(config)
