@@ -136,12 +136,10 @@ class ShepherdingPolicy:
         if self.layout.n_sectors != self.params.n_sectors:
             raise ValueError(f"the layout has {self.layout.n_sectors} sectors but the law uses "
                              f"n_sectors = {self.params.n_sectors}")
-        p = self.params
-        self._gains = np.array([p.kappa1, p.kappa2, p.kappa3, p.kappa4, p.epsilon, p.r_b, p.r_s, 0.0])
+        self._gains, *variants = self.params.kernel_arguments()
         self._columns = (self.layout.slices["herding"].start, self.layout.sector_columns,
                          self.layout.slices["centre_offset"].start)
-        self._variants = (p.repulsion == "as_printed", p.alignment == "as_printed",
-                          0.0 if p.max_acceleration is None else float(p.max_acceleration))
+        self._variants = tuple(variants)  # repulsion_squared, alignment_as_printed, limit
         self._roles: np.ndarray | None = None  # held roles ς (params.role_hold > 0 only)
         self._pending: np.ndarray | None = None
 

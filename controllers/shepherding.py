@@ -153,6 +153,9 @@ def shepherding_acceleration(
     n = graph.n
     positions = np.ascontiguousarray(positions, dtype=float)
     velocities = np.ascontiguousarray(velocities, dtype=float)
+    if positions.shape != (n, 2) or velocities.shape != (n, 2) or graph.offset.shape[1:] != (2,):
+        raise ValueError(f"the shepherding law is planar: positions and velocities must be ({n}, 2) and the graph's "
+                         f"offsets (e, 2); got {positions.shape}, {velocities.shape} and {graph.offset.shape}")
     herd = centre is not None
     flags = np.ascontiguousarray(herding, dtype=float) if herd else np.zeros(n)
     p_hat, v_hat, a_hat = ((np.ascontiguousarray(x, dtype=float) for x in (centre.p_hat, centre.v_hat, centre.a_hat))

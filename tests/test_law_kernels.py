@@ -6,6 +6,7 @@ random swarms with dead-end robots (no neighbours), coincident and near-coincide
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from oracles import law_numpy
@@ -98,3 +99,10 @@ def test_pair_terms_equal_the_numpy_formulas(law, scale):
     np.testing.assert_allclose(pair_force(r, law), law_numpy.pair_force(r, law), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(alignment_weight(r, law), law_numpy.alignment_weight(r, law), rtol=1e-12, atol=1e-12)
     assert np.shape(pair_force(2.0, law)) == ()
+
+
+def test_the_shepherding_law_refuses_non_planar_inputs():
+    p = np.random.default_rng(0).uniform(0.0, 5.0, (6, 3))
+    graph = metric_graph(p, 8.4)
+    with pytest.raises(ValueError, match=r"planar: positions and velocities must be \(6, 2\)"):
+        shepherding_acceleration(p, np.zeros_like(p), graph, None, None, ShepherdingParams())
