@@ -561,9 +561,9 @@ def shepherding_on_edges(
     measured = relative.shape[0] > 0
     for e in range(i.size):
         a, b = i[e], j[e]
-        r = max(distance[e], 1e-9)
-        force, align = _pair_terms(r, k1, k2, eps, r_b, r_s, repulsion_squared, alignment_as_printed)
-        attract = force / r
+        length = max(distance[e], 1e-9)
+        force, align = _pair_terms(length, k1, k2, eps, r_b, r_s, repulsion_squared, alignment_as_printed)
+        attract = force / length
         dvx = relative[e, 0] if measured else velocities[b, 0] - velocities[a, 0]
         dvy = relative[e, 1] if measured else velocities[b, 1] - velocities[a, 1]
         out[a, 0] += attract * offset[e, 0] + align * dvx
@@ -1141,6 +1141,7 @@ SIDE_MARGIN = 1e-9
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _near_a_side(side: float, tolerance: float) -> bool:
+    """An offset's cross product ``side`` with a sector edge within ``tolerance`` of 0 (NaN: False)."""
     return abs(side) <= tolerance
 
 
