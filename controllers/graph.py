@@ -161,15 +161,11 @@ def line_of_sight(
         headings = np.full(graph.n, float(heading))
     else:
         headings = np.ascontiguousarray(np.broadcast_to(np.asarray(heading, dtype=float), (graph.n,)))
-    chosen = np.empty(graph.i.size, dtype=bool)
     herding = np.empty(graph.n, dtype=bool)
-    sector = np.empty(graph.i.size, dtype=np.int64)
-    offset = np.ascontiguousarray(graph.offset)
     # nearest per (robot, sector) in one compiled pass, O(e); exact distance ties keep the first edge
-    line_of_sight_edges(graph.i, offset, graph.distance, headings, graph.n, int(n_sectors), chosen, herding, sector)
-    edges = np.flatnonzero(chosen)
-    return NeighbourGraph(graph.n, graph.i[edges], graph.j[edges], offset[edges], graph.distance[edges],
-                          sector[edges]), herding
+    los = line_of_sight_edges(graph.i, graph.j, np.ascontiguousarray(graph.offset), graph.distance, headings, graph.n,
+                              int(n_sectors), herding)
+    return NeighbourGraph(graph.n, *los), herding
 
 
 def sector_table(los: NeighbourGraph, n_sectors: int = 6, heading: float | np.ndarray = 0.0) -> np.ndarray:

@@ -1248,35 +1248,67 @@ def edge_sectors_into(
 
 @numba.njit(cache=True, nogil=True)
 def line_of_sight_edges(
-    i: np.ndarray, offset: np.ndarray, distance: np.ndarray, heading: np.ndarray, n: int, n_sectors: int,
-    chosen: np.ndarray, herding: np.ndarray, sector: np.ndarray,
-) -> None:
-    """The line-of-sight subset of a metric graph (eqs. 10–11), the roles and every edge's sector, in place.
+    i: np.ndarray, j: np.ndarray, offset: np.ndarray, distance: np.ndarray, heading: np.ndarray, n: int,
+    n_sectors: int, herding: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The line-of-sight subset of a metric graph (eqs. 10–11) and the roles.
+
+    Each robot's edges (a run of the edge list, which is sorted by receiving robot) are scanned while they are in
+    cache: the nearest edge of each sector is kept (an exact tie keeps the first edge), and the kept edges are
+    written out at once, in edge order, so the subset comes out as a mask of the edge list would give it.
 
     Args:
-        i, offset, distance: ``(e,)`` receiving robot, ``(e, ≥2)`` ``p_j − p_i`` and ``(e,)`` length (m) of
-            each edge.
+        i, j, offset, distance: ``(e,)`` receiving and neighbour robot, ``(e, ≥2)`` ``p_j − p_i`` and ``(e,)``
+            length (m) of each edge, sorted by ``i``.
         heading: ``(n,)`` sector origin θ_i of each robot, rad.
         n: robots; n_sectors: sectors m.
-        chosen: ``(e,)`` bool, set True on the nearest edge of each (robot, sector); an exact tie keeps the
-            first edge.
         herding: ``(n,)`` bool, set True where a robot has fewer than m occupied sectors (ς_i).
-        sector: ``(e,)`` int64, set to each edge's vision sector (as ``graph.sector_index`` of its bearing).
+
+    Returns:
+        ``(i, j, offset, distance, sector)`` of the line-of-sight edges (``sector``: each edge's vision sector, as
+        ``graph.sector_index`` of its bearing).
     """
+    edges = i.size
+    sector = np.empty(edges, dtype=np.int64)
     edge_sectors_into(i, offset, heading, n_sectors, sector)  # first: arithmetic without the branches below
-    best = np.full(n * n_sectors, -1, dtype=np.int64)
-    for e in range(i.size):
-        k = i[e] * n_sectors + sector[e]
-        held = best[k]
-        best[k] = e if held < 0 or distance[e] < distance[max(held, 0)] else held
-        chosen[e] = False
+    d = offset.shape[1]
+    room = min(edges, n * n_sectors)
+    los_i, los_j, los_sector = np.empty(room, dtype=np.int64), np.empty(room, dtype=np.int64), np.empty(
+        room, dtype=np.int64)
+    los_offset, los_distance = np.empty((room, d)), np.empty(room)
+    best = np.empty(n_sectors, dtype=np.int64)
     for r in range(n):
+        herding[r] = True  # a robot without neighbours has no occupied sector
+    count = 0
+    e = 0
+    while e < edges:
+        r = i[e]
+        for q in range(n_sectors):
+            best[q] = -1
+        while e < edges and i[e] == r:
+            k = sector[e]
+            if best[k] < 0 or distance[e] < distance[best[k]]:
+                best[k] = e
+            e += 1
         occupied = 0
-        for k in range(n_sectors):
-            if best[r * n_sectors + k] >= 0:
-                chosen[best[r * n_sectors + k]] = True
-                occupied += 1
+        for q in range(n_sectors):  # the kept edges in edge order (insertion sort of at most m)
+            kept = best[q]
+            if kept < 0:
+                continue
+            occupied += 1
+            t = count
+            while t > count - occupied + 1 and los_i[t - 1] > kept:  # los_i holds edge indices until filled
+                los_i[t] = los_i[t - 1]
+                t -= 1
+            los_i[t] = kept
+            count += 1
+        for t in range(count - occupied, count):
+            kept = los_i[t]
+            los_i[t], los_j[t], los_distance[t], los_sector[t] = i[kept], j[kept], distance[kept], sector[kept]
+            for c in range(d):
+                los_offset[t, c] = offset[kept, c]
         herding[r] = occupied < n_sectors
+    return los_i[:count], los_j[:count], los_offset[:count], los_distance[:count], los_sector[:count]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1425,11 +1457,8 @@ def swarm_control_step(
     negotiation_substeps(ptr, j, c1, c2, hear, diag_p, diag_v, forcing, h, substeps, p_new, v_new, a_new,
                          np.empty_like(a_new))
 
-    chosen = np.empty(i.size, dtype=np.bool_)
-    sector = np.empty(i.size, dtype=np.int64)
-    line_of_sight_edges(i, offset, distance, np.zeros(nodes), nodes, n_sectors, chosen, herding, sector)
-    seen = np.flatnonzero(chosen)
-    los_i, los_j, los_offset, los_distance, los_sector = i[seen], j[seen], offset[seen], distance[seen], sector[seen]
+    los_i, los_j, los_offset, los_distance, los_sector = line_of_sight_edges(i, j, offset, distance, np.zeros(nodes),
+                                                                              nodes, n_sectors, herding)
     for r in range(nodes):
         herding[r] = herding[r] and survivors[r]
     fill_observations(velocities, altitude_error, p_new, v_new, a_new, flat, herding, survivors, los_i, los_j,
@@ -1470,7 +1499,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
                          x.copy())
     pair_terms_into(rows, law, False, False, rows.copy(), rows.copy())
     olfati_on_edges(one, one, x, x, 0.1, 18.0, 14.0, 0.2, 5.0, 5.0, x.copy())
-    line_of_sight_edges(one, x, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_), one.copy())
+    line_of_sight_edges(one, one, x, rows, rows, 1, 3, np.zeros(1, dtype=np.bool_))
     flags = np.ones(1, dtype=np.bool_)
     # the core's positions and velocities: strided views (two drones: numpy calls a view of one drone contiguous,
     # and numba would compile the strided signature at the first env step)
