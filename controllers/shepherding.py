@@ -103,7 +103,7 @@ def hold_roles(
     return np.where(switch, tested, roles), np.where(switch, 0.0, pending)
 
 
-def _pair_terms(r: np.ndarray | float, params: ShepherdingParams) -> tuple[np.ndarray, np.ndarray]:
+def _evaluated_pair_terms(r: np.ndarray | float, params: ShepherdingParams) -> tuple[np.ndarray, np.ndarray]:
     """``(F(r), ã(r))`` of distances ``r`` (m, any shape) from the law's kernel (``graph_kernels.pair_terms_into``)."""
     distance = np.ascontiguousarray(np.asarray(r, dtype=float).reshape(-1))
     force, align = np.empty_like(distance), np.empty_like(distance)
@@ -120,12 +120,12 @@ def pair_force(r: np.ndarray | float, params: ShepherdingParams) -> np.ndarray:
     ‖r‖²_ε = r² + ε (ρ² in the repulsion with ``repulsion='as_printed'``). F > 0 pulls robot i towards j, F < 0
     pushes it away; with the defaults F = 0 at r ≈ κ2/κ1 = 2.96 m.
     """
-    return _pair_terms(r, params)[0]
+    return _evaluated_pair_terms(r, params)[0]
 
 
 def alignment_weight(r: np.ndarray | float, params: ShepherdingParams) -> np.ndarray:
     """ã(r) of eq. 16: 1 up to 2 r_b, a raised-cosine fall-off to 0 at r_s, 0 beyond."""
-    return _pair_terms(r, params)[1]
+    return _evaluated_pair_terms(r, params)[1]
 
 
 def saturate(u: np.ndarray, limit: float | None) -> np.ndarray:

@@ -314,8 +314,7 @@ class Grid:
                 where = "|".join(part for part in cell.key.split("|")[1:] if not part.startswith("seed="))
                 swept = "".join(f", {s.grid} = {v:g}" for s, v in zip(SWEEPS, values, strict=True) if v)
                 raise ValueError(f"{owner}: the cells {where} cannot run (backends = {backend!r}, tasks = {task!r}, "
-                                 f"scenarios = {scenario!r}, sizes = {n}{swept}): "
-                                 f"{err}") from None
+                                 f"scenarios = {scenario!r}, sizes = {n}{swept}): {err}") from None
 
     @property
     def n_cells(self) -> int:
