@@ -929,6 +929,91 @@ def nearest_distances_into(positions: np.ndarray, out: np.ndarray) -> None:
         out[a] = best
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell_of(v: float, cell: float) -> int:
+    """``floor(v / cell)``, clamped to ±2^52 (a tiny ``cell`` must not overflow the integer: clamping keeps
+    neighbours' cells at most one apart)."""
+    return int(min(max(math.floor(v / cell), -4503599627370496.0), 4503599627370496.0))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bucket(cx: int, cy: int, mask: int) -> int:
+    """The bucket of planar cell ``(cx, cy)`` in a table of ``mask + 1`` buckets (integer products wrap)."""
+    return ((cx * 73856093) ^ (cy * 19349663)) & mask
+
+
+@numba.njit(cache=True, nogil=True)
+def sequential_fill_batch(
+    points: np.ndarray, parent: np.ndarray, head: np.ndarray, chain: np.ndarray, hashed: int, m0: int, cap: int,
+    u_mix: np.ndarray, u_idx: np.ndarray, vec: np.ndarray, min_distance: float, attach: bool,
+) -> tuple[int, int]:
+    """One batch of the one-at-a-time accept/reject fill (:func:`herdsim.envs.benchmark.scenarios._sequential_fill`):
+    walk the ``k`` proposals in order, appending each accepted one, until ``cap`` are accepted.
+
+    A proposal's candidate is ``vec[j]`` (``attach`` False) or ``points[parent] + vec[j]``, the parent being the
+    old point ``floor(u_idx·m0)`` when ``u_mix·m < m0`` (m points now) and otherwise the new point
+    ``m0 + floor(u_idx·(m − m0))``. It is accepted when it is at least ``min_distance`` from every point: from an
+    old point by the distance ``sqrt(Σ (p − c)²)`` (a k-d tree's), from one of this batch's by its square against
+    ``min_distance²`` (squares summed one coordinate at a time from zero), as the numpy formulation of
+    ``tests/oracles/layout_numpy.py``. The points are found through a hash of planar cells a little wider than
+    ``min_distance`` (``head``: a bucket's last point, ``chain``: the point before it in the same bucket),
+    which this call extends with rows ``[hashed, m0)`` and with the points it accepts.
+
+    Args:
+        points: ``(n, d)`` float64, rows ``[0, m0)`` filled; accepted candidates written from row ``m0`` on.
+        parent: ``(n,)`` int64, each accepted point's parent row (−1 without ``attach``), written alongside.
+        head: ``(2^b,)`` int64 buckets (−1: empty); chain: ``(n,)`` int64; both updated.
+        hashed: rows already in the hash (0 at the first batch, then the previous batch's m).
+        m0: points before the batch (≥ 1); cap: most points this batch accepts (``m0 + cap <= n``).
+        u_mix, u_idx: ``(k,)`` uniforms in [0, 1); vec: ``(k, d)`` offsets (or positions), metres.
+        min_distance: rejection distance, metres (0: every proposal is accepted).
+
+    Returns:
+        ``(m, last)``: the points after the batch and the index of the proposal that reached ``cap``
+        (``k − 1`` when it was not reached).
+    """
+    k, d = vec.shape
+    m, min_sq, mask = m0, min_distance**2, head.size - 1
+    cell = min_distance * (1.0 + 1e-6)  # a point within min_distance is in one of the 3 × 3 cells around
+    checked = min_distance > 0.0
+    if checked:
+        for q in range(hashed, m0):
+            b = _bucket(_cell_of(points[q, 0], cell), _cell_of(points[q, 1], cell), mask)
+            chain[q], head[b] = head[b], q
+    candidate = np.empty(d)
+    for j in range(k):
+        if attach and u_mix[j] * m >= m0:  # the parent is one of this batch's new points
+            p = m0 + min(int(u_idx[j] * (m - m0)), m - m0 - 1)
+        else:
+            p = min(int(u_idx[j] * m0), m0 - 1) if attach else -1
+        for c in range(d):
+            candidate[c] = points[p, c] + vec[j, c] if attach else vec[j, c]
+        rejected = False
+        if checked:
+            cx, cy = _cell_of(candidate[0], cell), _cell_of(candidate[1], cell)
+            for x in range(cx - 1, cx + 2):
+                for y in range(cy - 1, cy + 2):
+                    q = head[_bucket(x, y, mask)]
+                    while q >= 0 and not rejected:
+                        squared = 0.0
+                        for c in range(d):
+                            delta = points[q, c] - candidate[c]
+                            squared += delta * delta
+                        rejected = math.sqrt(squared) < min_distance if q < m0 else squared < min_sq
+                        q = chain[q]
+        if rejected:
+            continue
+        points[m, :] = candidate
+        parent[m] = p
+        if checked:
+            b = _bucket(_cell_of(candidate[0], cell), _cell_of(candidate[1], cell), mask)
+            chain[m], head[b] = head[b], m
+        m += 1
+        if m - m0 == cap:
+            return m, j
+    return m, k - 1
+
+
 @numba.njit(cache=True, nogil=True)
 def metric_components(positions: np.ndarray, radius: float) -> int:
     """Connected components of one swarm's metric graph ``‖p_i − p_j‖ < radius`` (d-dimensional distances).
@@ -1471,8 +1556,8 @@ GRAPH_KERNELS = (dense_world_edges, cell_world_edges, world_edges, negotiation_s
                  pair_terms_into, olfati_on_edges, line_of_sight_edges, fill_observations, reward_terms_into,
                  sample_references_into, live_centroids_into, swarm_control_step, nearest_distances_into,
                  metric_components, largest_void_ratio, spread_of, radius_about_centroid, polarisation, max_deviation,
-                 climb_references_into, close_pairs)
-"""The kernels every control step calls (compiled or loaded by :func:`warm_up`)."""
+                 climb_references_into, close_pairs, sequential_fill_batch)
+"""The kernels every control step (and every reset's start layout) calls (compiled or loaded by :func:`warm_up`)."""
 
 
 def warm_up(say: Callable[[str], None] | None = None) -> float:
@@ -1522,6 +1607,8 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
         radius_about_centroid(p)
         polarisation(p, 1e-3)
         max_deviation(p, p[:1])
+        sequential_fill_batch(np.zeros((2, d)), np.full(2, -1), np.full(2, -1), np.full(2, -1), 0, 1, 1, rows, rows,
+                              np.zeros((1, d)), 0.5, True)
     spread_of(rows)
     close_pairs(one[:0], one[:0], rows[:0], np.zeros((1, 3)), flags, 1.0)
     climb_references_into(rows, np.zeros((1, 1, 3))[..., 2], x[:, :1], 1.0, 1.0, x[:, :1].copy())

@@ -1,12 +1,16 @@
 """Scenario generators, references and the registry (SPEC §8)."""
 
 import math
+from unittest import mock
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from oracles import layout_numpy
 
 from herdsim.controllers.base import PAPER, ReferenceSample
-from herdsim.envs.benchmark import metrics
+from herdsim.envs.benchmark import metrics, scenarios
 from herdsim.envs.benchmark.scenarios import (
     SCENARIOS,
     Scenario,
@@ -286,3 +290,36 @@ def test_invalid_scenarios_raise_clear_errors():
         Scenario("x", p, duration=0.0)
     with pytest.raises(ValueError, match="mask"):
         informed_mask(np.ones(9, bool), 10, has_reference=True)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(1, 400), spacing=st.floats(0.5, PAPER.r_s), factor=st.floats(0.0, 0.9), d=st.sampled_from([2, 3]),
+       seed=st.integers(0, 2**32 - 1))
+def test_attachment_cloud_equals_the_numpy_fill(n, spacing, factor, d, seed):
+    """The compiled fill draws the same proposals and accepts the same ones as the k-d tree formulation it
+    replaced: the same cloud, bit for bit, and the generator left in the same state."""
+    ours, theirs = np.random.default_rng(seed), np.random.default_rng(seed)
+    cloud = attachment_cloud(n, spacing, ours, d, factor)
+    with mock.patch.object(scenarios, "_sequential_fill", layout_numpy.sequential_fill):
+        expected = attachment_cloud(n, spacing, theirs, d, factor)
+    np.testing.assert_array_equal(cloud, expected)
+    assert ours.random() == theirs.random()
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(2, 120), inner=st.floats(0.0, 20.0), width=st.floats(5.0, 30.0), seed=st.integers(0, 2**32 - 1))
+def test_annulus_equals_the_numpy_fill(n, inner, width, seed):
+    """The ring (no attachment: absolute proposals) is the numpy formulation's too, layouts and refusals alike."""
+    def ring(fill):
+        rng = np.random.default_rng(seed)
+        with mock.patch.object(scenarios, "_sequential_fill", fill):
+            try:
+                return annulus(n, inner, inner + width, 2.0, rng, r_s=18.0)
+            except ValueError as err:
+                return str(err)
+
+    ours, theirs = ring(scenarios._sequential_fill), ring(layout_numpy.sequential_fill)
+    if isinstance(ours, str):
+        assert ours == theirs
+    else:
+        np.testing.assert_array_equal(ours, theirs)

@@ -19,7 +19,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from herdsim.controllers.base import PAPER, Reference, ReferenceSample, SwarmState, as_state, check_range
 from herdsim.controllers.graph import connected_components, metric_graph
@@ -29,6 +28,7 @@ from herdsim.controllers.graph_kernels import (
     REFERENCE_STRAIGHT_THEN_CIRCLE,
     REFERENCE_TO_TARGET,
     sample_references_into,
+    sequential_fill_batch,
 )
 
 INFORMED_FRACTION = 0.2
@@ -236,10 +236,10 @@ def _sequential_fill(
     draws k independent proposals ``(u_mix, u_idx, vec)``. With ``attach`` a proposal's parent is a
     uniform existing point: at the moment it is examined (m points, m0 of them old) it is the old point
     ``floor(u_idx·m0)`` when ``u_mix·m < m0`` and otherwise a uniform new point, which is uniform over
-    all m; the candidate is ``parent + vec``. Without ``attach`` the candidate is ``vec`` itself. All
-    candidates with old parents are tested against a ``cKDTree`` of the m0 old points at once; only
-    those that pass, and those that may have a new parent, are then walked in order against the few
-    points accepted in this batch. Proposals after the batch's last acceptance are discarded unseen.
+    all m; the candidate is ``parent + vec``. Without ``attach`` the candidate is ``vec`` itself. The
+    compiled :func:`~herdsim.controllers.graph_kernels.sequential_fill_batch` walks a batch's proposals in
+    order; proposals after the batch's last acceptance are discarded unseen (the numpy formulation it
+    replaced, with a k-d tree of the old points, is ``tests/oracles/layout_numpy.py``).
 
     Args:
         first: ``(m0, d)`` initial points (m0 ≥ 1).
@@ -257,7 +257,9 @@ def _sequential_fill(
     points = np.empty((n, d))
     parent = np.full(n, -1, dtype=np.int64)
     points[:m] = first
-    min_sq, used, rate = min_distance**2, 0, 1.0
+    used, rate, hashed = 0, 1.0, 0
+    head, chain = np.full(1 << max(4, (2 * n - 1).bit_length()), -1, dtype=np.int64), np.full(n, -1, dtype=np.int64)
+    rows = np.ascontiguousarray
     while m < n:
         if used >= max_proposals:
             return None
@@ -265,30 +267,10 @@ def _sequential_fill(
         cap = min(n - m0, max(1, m0 // 16))
         k = int(min(4096, 1.25 * cap / rate + 4))
         u_mix, u_idx, vec = draw(k)
-        tree = cKDTree(points[:m0])
-        old_parent = np.minimum((u_idx * m0).astype(np.int64), m0 - 1) if attach else np.full(k, -1)
-        candidates = points[old_parent] + vec if attach else vec
-        ok_old = tree.query(candidates, distance_upper_bound=2.0 * min_distance)[0] >= min_distance
-        walk = ok_old | (u_mix * (m0 + cap) >= m0) if attach else ok_old
-        last = k - 1
-        for j in np.flatnonzero(walk):
-            if attach and u_mix[j] * m >= m0:  # the parent is one of this batch's new points
-                p = m0 + min(int(u_idx[j] * (m - m0)), m - m0 - 1)
-                c = points[p] + vec[j]
-                if tree.query(c, distance_upper_bound=2.0 * min_distance)[0] < min_distance:
-                    continue
-            elif ok_old[j]:
-                p, c = old_parent[j], candidates[j]
-            else:
-                continue
-            if m > m0 and np.min(np.sum((points[m0:m] - c) ** 2, axis=1)) < min_sq:
-                continue
-            points[m], parent[m] = c, p
-            m += 1
-            if m - m0 == cap:
-                last = j
-                break
-        used += last + 1
+        m, last = sequential_fill_batch(points, parent, head, chain, hashed, m0, cap,
+                                        rows(u_mix, dtype=float), rows(u_idx, dtype=float), rows(vec, dtype=float),
+                                        float(min_distance), bool(attach))
+        used, hashed = used + last + 1, m
         rate = min(1.0, max(m - m0, 0.5) / (last + 1))
     return points, parent
 
