@@ -27,6 +27,7 @@ from herdsim.controllers.graph_kernels import (
     REFERENCE_ROW,
     REFERENCE_STRAIGHT_THEN_CIRCLE,
     REFERENCE_TO_TARGET,
+    metric_components,
     sample_references_into,
     sequential_fill_batch,
 )
@@ -216,7 +217,9 @@ def _unit_vectors(rng: np.random.Generator, k: int, d: int) -> np.ndarray:
     """``(k, d)`` directions uniform on the circle (d = 2) or the sphere (d = 3)."""
     if d == 2:
         angle = rng.uniform(0.0, 2.0 * np.pi, k)
-        return np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        out = np.empty((k, 2))  # filled by columns: np.stack costs more than the draw at a batch's size
+        out[:, 0], out[:, 1] = np.cos(angle), np.sin(angle)
+        return out
     g = rng.standard_normal((k, d))
     return g / np.linalg.norm(g, axis=1, keepdims=True)
 
@@ -462,8 +465,8 @@ class Scenario:
                     f"{where}: the reference returns shape {np.shape(sample.position)} at t = 0, "
                     f"positions have d = {d}"
                 )
-        if self.require_connected:
-            count, labels = connected_components(metric_graph(positions, self.r_s))
+        if self.require_connected and metric_components(positions, float(self.r_s)) > 1:  # compiled, no edge list
+            count, labels = connected_components(metric_graph(positions, self.r_s))  # the sizes, for the message
             if count > 1:
                 sizes = np.sort(np.bincount(labels))[::-1]
                 raise ValueError(

@@ -283,11 +283,20 @@ class Episodes:
                    list(episodes))
 
     def replaced(self, worlds: np.ndarray, episodes: list[Episode]) -> Episodes:
-        """These episodes with those of ``worlds`` ((k,) int) replaced by ``episodes`` (k of them)."""
+        """These episodes with those of ``worlds`` ((k,) int) replaced by ``episodes`` (k of them): copies of
+        the stacked arrays with those rows written (what :meth:`stack` of the merged list gives, without
+        restacking every world)."""
         merged = list(self.worlds)
-        for w, episode in zip(worlds, episodes, strict=True):
-            merged[int(w)] = episode
-        return Episodes.stack(merged)
+        arrays = [a.copy() for a in (self.positions, self.informed, self.centroid, self.takeoff_time)]
+        for w, episode in zip(worlds.tolist(), episodes, strict=True):
+            merged[w] = episode
+            for array, row in zip(arrays, (episode.positions, episode.informed, episode.centroid,
+                                           episode.takeoff_time), strict=True):
+                array[w] = row
+        positions, informed, centroid, takeoff_time = arrays
+        n = positions.shape[1]
+        reference = None if self.reference is None else WorldReferences([e.reference for e in merged], n)
+        return Episodes(positions, informed, reference, centroid, takeoff_time, merged)
 
 
 @dataclass(frozen=True, eq=False)
