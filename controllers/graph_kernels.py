@@ -1003,7 +1003,8 @@ def sequential_fill_batch(
                         q = chain[q]
         if rejected:
             continue
-        points[m, :] = candidate
+        for c in range(d):  # a loop: a slice assignment costs seconds of compilation
+            points[m, c] = candidate[c]
         parent[m] = p
         if checked:
             b = _bucket(_cell_of(candidate[0], cell), _cell_of(candidate[1], cell), mask)
