@@ -300,7 +300,7 @@ def test_attachment_cloud_equals_the_numpy_fill(n, spacing, factor, d, seed):
     replaced: the same cloud, bit for bit, and the generator left in the same state."""
     ours, theirs = np.random.default_rng(seed), np.random.default_rng(seed)
     cloud = attachment_cloud(n, spacing, ours, d, factor)
-    with mock.patch.object(scenarios, "_sequential_fill", layout_numpy.sequential_fill):
+    with mock.patch.object(scenarios, "sequential_fill_batch", layout_numpy.sequential_fill_batch):
         expected = attachment_cloud(n, spacing, theirs, d, factor)
     np.testing.assert_array_equal(cloud, expected)
     assert ours.random() == theirs.random()
@@ -312,13 +312,13 @@ def test_annulus_equals_the_numpy_fill(n, inner, width, seed):
     """The ring (no attachment: absolute proposals) is the numpy formulation's too, layouts and refusals alike."""
     def ring(fill):
         rng = np.random.default_rng(seed)
-        with mock.patch.object(scenarios, "_sequential_fill", fill):
+        with mock.patch.object(scenarios, "sequential_fill_batch", fill):
             try:
                 return annulus(n, inner, inner + width, 2.0, rng, r_s=18.0)
             except ValueError as err:
                 return str(err)
 
-    ours, theirs = ring(scenarios._sequential_fill), ring(layout_numpy.sequential_fill)
+    ours, theirs = ring(scenarios.sequential_fill_batch), ring(layout_numpy.sequential_fill_batch)
     if isinstance(ours, str):
         assert ours == theirs
     else:
