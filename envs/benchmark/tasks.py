@@ -288,7 +288,7 @@ class Episodes:
         restacking every world)."""
         merged = list(self.worlds)
         arrays = [a.copy() for a in (self.positions, self.informed, self.centroid, self.takeoff_time)]
-        for w, episode in zip(worlds.tolist(), episodes, strict=True):
+        for w, episode in zip(np.asarray(worlds).tolist(), episodes, strict=True):
             merged[w] = episode
             for array, row in zip(arrays, (episode.positions, episode.informed, episode.centroid,
                                            episode.takeoff_time), strict=True):
