@@ -27,10 +27,10 @@ from herdsim.controllers.graph_kernels import (
     REFERENCE_ROW,
     REFERENCE_STRAIGHT_THEN_CIRCLE,
     REFERENCE_TO_TARGET,
-    metric_components,
     sample_references_into,
     sequential_fill_batch,
 )
+from herdsim.envs.benchmark.metrics import n_components
 
 INFORMED_FRACTION = 0.2
 """Fraction of robots that know the reference in the tracking example (PAPER §5.2)."""
@@ -465,7 +465,7 @@ class Scenario:
                     f"{where}: the reference returns shape {np.shape(sample.position)} at t = 0, "
                     f"positions have d = {d}"
                 )
-        if self.require_connected and metric_components(positions, float(self.r_s)) > 1:  # compiled, no edge list
+        if self.require_connected and n_components(positions, self.r_s) > 1:  # compiled, no edge list
             count, labels = connected_components(metric_graph(positions, self.r_s))  # the sizes, for the message
             if count > 1:
                 sizes = np.sort(np.bincount(labels))[::-1]
