@@ -17,8 +17,9 @@ the edge list (the numpy protocol matrix it replaced is the oracle in ``tests/or
 :func:`shepherding_on_edges` the same law (and that of [11]) over an edge list for the state-based controllers,
 :func:`olfati_on_edges` Olfati-Saber's Algorithm 1, :func:`reward_terms_into` the reward terms,
 :func:`termination_flags` the terminations, :func:`live_centroids_into` the aggregation centre and
-:func:`sample_references_into` the built-in references (numpy versions: ``tests/oracles/policy_numpy.py``,
-``law_numpy.py``, ``graph_numpy.py``, ``reward_numpy.py``, ``termination_numpy.py``, ``reference_numpy.py``).
+:func:`sample_references_into` the built-in references and :func:`sequential_fill_batch` a batch of the random
+start layouts' fill (numpy versions: ``tests/oracles/policy_numpy.py``, ``law_numpy.py``, ``graph_numpy.py``,
+``reward_numpy.py``, ``termination_numpy.py``, ``reference_numpy.py``, ``layout_numpy.py``).
 
 :func:`swarm_control_step` is a whole control step of the batched core after the physics (metric graph,
 terminations, the survivors' graph, negotiation, line of sight, observations) in one call. Composed one
